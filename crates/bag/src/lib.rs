@@ -1,0 +1,1 @@
+//! rosbag2-layout MCAP reader and writer (metadata.yaml included).

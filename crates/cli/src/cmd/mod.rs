@@ -1,0 +1,13 @@
+//! One module per subcommand; each exposes `Args` (clap) and `run(Args) -> anyhow::Result<()>`.
+
+pub mod bag;
+pub mod bench;
+pub mod eval;
+pub mod features;
+pub mod node;
+pub mod play;
+pub mod predict;
+pub mod replay;
+pub mod sim;
+pub mod stereo;
+pub mod train;

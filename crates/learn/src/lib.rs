@@ -1,0 +1,1 @@
+//! Slip learning with automatic mechanical supervision: samples, basis, EM, baselines, prediction, model.

@@ -1,0 +1,1 @@
+//! ROS 2 node wiring on ros2-client: parameters, topics, QoS, services, diagnostics.

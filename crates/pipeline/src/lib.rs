@@ -1,0 +1,1 @@
+//! The online slip-learning pipeline, independent of DDS: sync, cell map, samples, background trainer, predictor, costmap.
