@@ -1,1 +1,0 @@
-//! Helpers shared by the workspace end-to-end tests in this folder.
