@@ -2,6 +2,8 @@
 //! predict, inspect bags, benchmark, run the ROS 2 node).
 
 mod cmd;
+mod plots;
+mod table;
 
 use clap::{Parser, Subcommand};
 

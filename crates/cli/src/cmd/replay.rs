@@ -1,10 +1,397 @@
-//! `slipmap replay` (being built: see the issue that owns it).
+//! `slipmap replay BAG --params config/slipmap.yaml --out DIR`: runs a bag through the same
+//! [`Pipeline`] the node uses, without DDS, and writes `DIR/outputs.mcap` (everything the node
+//! would publish), `DIR/report.json` (metrics against the simulator's ground truth when the bag
+//! has it) and PNG plots.
+//!
+//! Determinism: replay forces `deterministic_training`, so every model swap happens at a message
+//! fixed by stamps (the trainer thread still runs in the background, and the pipeline waits for it
+//! only at the swap point when it is late). Two replays of the same bag give byte-identical
+//! outputs.mcap; report.json too except for the three wall-clock figures (`realtime_factor`,
+//! `frame_ms_median`, `frame_ms_p99`), which `--no-timing` writes as null.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use serde_json::json;
+use slipmap_bag::{BagReader, BagWriter, QosProfile, WriterOptions};
+use slipmap_learn::{matched_class_error_pct, slip_mae_pct, Scenario, SlipDataset};
+use slipmap_msgs::grid_map_msgs::GridMap;
+use slipmap_msgs::slipmap_msgs::{SlipSample, TerrainCurves};
+use slipmap_pipeline::{em_params, DropReason, Input, Output, OutputMsg, Params, Pipeline};
+
+use crate::plots;
 
 /// Command-line arguments of `slipmap replay`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Input bag (rosbag2 folder or .mcap file).
+    pub bag: PathBuf,
+    /// ROS 2 params file (`slipmap: ros__parameters: ...`); defaults when absent.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Parameter overrides `name:=value` (as `-p` on the ROS 2 command line).
+    #[arg(short = 'p', long = "param")]
+    pub overrides: Vec<String>,
+    /// Output folder (outputs.mcap, report.json, plots).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Play at this multiple of real time (0 = as fast as possible).
+    #[arg(long, default_value_t = 0.0)]
+    pub realtime_factor: f64,
+    /// Data directory (sample log, model snapshots); default OUT/data. Reused across runs.
+    #[arg(long)]
+    pub data_dir: Option<PathBuf>,
+    /// Write the wall-clock figures of report.json as null (byte-identical reports).
+    #[arg(long)]
+    pub no_timing: bool,
+    /// Stop after this many seconds of bag time (0 = whole bag).
+    #[arg(long, default_value_t = 0.0)]
+    pub max_seconds: f64,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Ground truth topics written by the simulator.
+const TRUTH_SAMPLES: &str = "/sim/truth/samples";
+const TRUTH_CURVES: &str = "/sim/truth/curves";
+const TRUTH_GRID: &str = "/sim/truth/grid";
+
+/// Loads params from a file plus overrides (shared with the bench).
+pub fn load_params(path: Option<&Path>, overrides: &[String]) -> anyhow::Result<Params> {
+    let mut p = match path {
+        Some(p) => Params::from_ros_yaml_file(p).with_context(|| format!("reading params {}", p.display()))?,
+        None => Params::default(),
+    };
+    for o in overrides {
+        let (k, v) = o.split_once(":=").or_else(|| o.split_once('=')).with_context(|| format!("override `{o}`: expected name:=value"))?;
+        p.set(k.trim(), v.trim())?;
+    }
+    p.check()?;
+    Ok(p)
+}
+
+/// Everything a replay collects.
+#[derive(Default)]
+pub struct ReplayRun {
+    /// Samples the pipeline created (this run).
+    pub samples: Vec<SlipSample>,
+    /// Simulator truth samples, one per cell left.
+    pub truth_samples: Vec<SlipSample>,
+    /// Simulator truth curves.
+    pub truth_curves: Option<TerrainCurves>,
+    /// Simulator truth grid.
+    pub truth_grid: Option<GridMap>,
+    /// Wall time per stereo frame handled (ms).
+    pub frame_ms: Vec<f64>,
+    /// Bag time span (s).
+    pub bag_s: f64,
+    /// Wall time (s).
+    pub wall_s: f64,
+    /// Number of outputs written.
+    pub n_outputs: u64,
+    /// Costmaps published.
+    pub n_costmaps: u64,
+    /// Models published.
+    pub n_models: u64,
+}
+
+/// Runs a bag through a pipeline, writing outputs to `writer` if given.
+pub fn run_bag(
+    bag: &Path,
+    pipeline: &mut Pipeline,
+    mut writer: Option<&mut BagWriter>,
+    realtime_factor: f64,
+    max_seconds: f64,
+    progress: bool,
+) -> anyhow::Result<ReplayRun> {
+    let reader = BagReader::open(bag).with_context(|| format!("opening bag {}", bag.display()))?;
+    let total = reader.metadata().map(|m| m.message_count).unwrap_or(0);
+    let bar = if progress && total > 0 {
+        let b = indicatif::ProgressBar::new(total);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} msgs ({per_sec}, eta {eta})")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        Some(b)
+    } else {
+        None
+    };
+    let mut run = ReplayRun::default();
+    let mut topics_added: BTreeMap<String, ()> = BTreeMap::new();
+    let t_wall = Instant::now();
+    let mut t0_bag: Option<u64> = None;
+    let mut last_bag = 0u64;
+    let params = pipeline.params().clone();
+    let mut emit = |outs: Vec<Output>, run: &mut ReplayRun, writer: &mut Option<&mut BagWriter>| -> anyhow::Result<()> {
+        for o in outs {
+            run.n_outputs += 1;
+            match &o.message {
+                OutputMsg::Sample(s) => run.samples.push(s.clone()),
+                OutputMsg::Costmap(_) => run.n_costmaps += 1,
+                OutputMsg::Model(_) => run.n_models += 1,
+                _ => {}
+            }
+            if let Some(w) = writer.as_deref_mut() {
+                if !topics_added.contains_key(&o.topic) {
+                    let qos = if o.message.latched() { QosProfile::latched() } else { QosProfile::default() };
+                    w.add_topic_raw(&o.topic, o.message.type_name(), o.message.schema_text(), qos)?;
+                    topics_added.insert(o.topic.clone(), ());
+                }
+                let bytes = o.message.encode_cdr()?;
+                w.write_raw(&o.topic, o.stamp_ns.max(0) as u64, &bytes)?;
+            }
+        }
+        Ok(())
+    };
+    for msg in reader.messages(None)? {
+        let msg = match msg {
+            Ok(m) => m,
+            Err(e) => {
+                tracing::warn!("bag ends with an error (truncated?): {e}");
+                break;
+            }
+        };
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+        let t = msg.log_time_ns;
+        let t0 = *t0_bag.get_or_insert(t);
+        if max_seconds > 0.0 && (t.saturating_sub(t0)) as f64 * 1e-9 > max_seconds {
+            break;
+        }
+        last_bag = last_bag.max(t);
+        if realtime_factor > 0.0 {
+            let due = Duration::from_secs_f64(t.saturating_sub(t0) as f64 * 1e-9 / realtime_factor);
+            let el = t_wall.elapsed();
+            if due > el {
+                std::thread::sleep(due - el);
+            }
+        }
+        match &*msg.topic {
+            TRUTH_SAMPLES => {
+                if let Ok(s) = msg.decode::<SlipSample>() {
+                    run.truth_samples.push(s);
+                }
+                continue;
+            }
+            TRUTH_CURVES => {
+                run.truth_curves = msg.decode::<TerrainCurves>().ok();
+                continue;
+            }
+            TRUTH_GRID => {
+                run.truth_grid = msg.decode::<GridMap>().ok();
+                continue;
+            }
+            _ => {}
+        }
+        let input = match Input::decode(&params, &msg.topic, &msg.data) {
+            Ok(i) => i,
+            Err(DropReason::UnknownTopic) => continue,
+            Err(r) => {
+                pipeline.count_drop(r);
+                continue;
+            }
+        };
+        let is_frame = matches!(input, Input::LeftImage(_) | Input::RightImage(_) | Input::Disparity(_));
+        let t_msg = Instant::now();
+        let outs = pipeline.handle(input, t as i64);
+        let ms = t_msg.elapsed().as_secs_f64() * 1e3;
+        if is_frame && outs.iter().any(|o| matches!(o.message, OutputMsg::Costmap(_))) {
+            run.frame_ms.push(ms);
+        }
+        emit(outs, &mut run, &mut writer)?;
+    }
+    let tail = pipeline.flush_training();
+    emit(tail, &mut run, &mut writer)?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    run.wall_s = t_wall.elapsed().as_secs_f64();
+    run.bag_s = t0_bag.map(|t0| last_bag.saturating_sub(t0) as f64 * 1e-9).unwrap_or(0.0);
+    Ok(run)
+}
 
 /// Runs `slipmap replay`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`slipmap replay` is not available in this build yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut params = load_params(args.params.as_deref(), &args.overrides)?;
+    params.deterministic_training = true;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let data_dir = args.data_dir.clone().unwrap_or_else(|| args.out.join("data"));
+    let mut pipeline = Pipeline::new(params.clone(), &data_dir).context("starting the pipeline")?;
+    let n_reloaded = pipeline.samples().len();
+    let out_bag = args.out.join("outputs.mcap");
+    if out_bag.exists() {
+        std::fs::remove_file(&out_bag).with_context(|| format!("removing old {}", out_bag.display()))?;
+    }
+    let mut writer = BagWriter::create(&out_bag, WriterOptions::default())?;
+    let run = run_bag(&args.bag, &mut pipeline, Some(&mut writer), args.realtime_factor, args.max_seconds, !args.quiet)?;
+    writer.finish()?;
+    let report = build_report(&params, &pipeline, &run, n_reloaded, !args.no_timing);
+    let text = serde_json::to_string_pretty(&report)? + "\n";
+    std::fs::write(args.out.join("report.json"), &text).context("writing report.json")?;
+    if let Err(e) = plots::write_all(&args.out, &pipeline, &run) {
+        tracing::warn!("plots not written: {e:#}");
+    }
+    print_summary(&report);
+    Ok(())
+}
+
+fn rms(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt())
+}
+
+fn round(x: f64, digits: i32) -> f64 {
+    let f = 10f64.powi(digits);
+    (x * f).round() / f
+}
+
+/// The truth sample whose traversal contains the middle of a sample's traversal.
+fn match_truth<'a>(s: &SlipSample, truth: &'a [SlipSample]) -> Option<&'a SlipSample> {
+    let mid = (s.traverse_start_stamp.to_nanos() + s.traverse_end_stamp.to_nanos()) / 2;
+    let i = truth.partition_point(|t| t.traverse_end_stamp.to_nanos() < mid);
+    truth.get(i).filter(|t| t.traverse_start_stamp.to_nanos() <= mid)
+}
+
+/// Scores the three scenarios on the samples: train on the first half (stamp order), test on
+/// the cells traversed later; labels and true slip from the simulator.
+pub fn scenarios(params: &Params, samples: &[SlipSample], truth: &[SlipSample]) -> Option<serde_json::Value> {
+    let mut rows = Vec::new();
+    for s in samples {
+        let t = match_truth(s, truth)?;
+        if t.features.len() >= 2 && s.features.iter().all(|v| v.is_finite()) {
+            rows.push((s, t.features[0].round().max(0.0) as usize, t.features[1]));
+        }
+    }
+    if rows.len() < 2 * params.min_train_samples as usize {
+        return None;
+    }
+    let d = rows[0].0.features.len();
+    let split = rows.len() / 2;
+    let build = |r: &[(&SlipSample, usize, f64)]| -> Option<SlipDataset> {
+        let feats: Vec<f64> = r.iter().flat_map(|x| x.0.features.iter().copied()).collect();
+        let ds = SlipDataset::new(d, feats, r.iter().map(|x| x.0.slope_deg).collect(), r.iter().map(|x| x.0.slip_pct).collect()).ok()?;
+        ds.with_labels(r.iter().map(|x| x.1).collect()).ok()
+    };
+    let train = build(&rows[..split])?;
+    let test = &rows[split..];
+    let n_classes = rows.iter().map(|r| r.1).max().unwrap_or(0) + 1;
+    let mut out = serde_json::Map::new();
+    for sc in Scenario::ALL {
+        let mut p = em_params(params, sc);
+        if sc == Scenario::Supervised {
+            p.classes = slipmap_learn::ClassCount::Fixed(n_classes);
+        }
+        let model = match p.fit(&train) {
+            Ok(m) => m,
+            Err(e) => {
+                tracing::warn!("scenario {sc}: {e}");
+                continue;
+            }
+        };
+        let mut pred_class = Vec::new();
+        let mut pred_slip = Vec::new();
+        for r in test {
+            if let Ok(pr) = model.predict(&r.0.features, r.0.slope_deg) {
+                pred_class.push(pr.class);
+                pred_slip.push(pr.slip_pct);
+            } else {
+                pred_class.push(usize::MAX);
+                pred_slip.push(f64::NAN);
+            }
+        }
+        let truth_class: Vec<usize> = test.iter().map(|r| r.1).collect();
+        let truth_slip: Vec<f64> = test.iter().map(|r| r.2).collect();
+        let k = model.n_classes().max(n_classes);
+        let ce = if sc == Scenario::Supervised {
+            slipmap_learn::class_error_pct(&truth_class, &pred_class)
+        } else {
+            matched_class_error_pct(&truth_class, &pred_class, k)
+        };
+        let mae = slip_mae_pct(&truth_slip, &pred_slip);
+        out.insert(sc.name().to_string(), json!({"class_error_pct": round(ce, 3), "slip_mae_pct": round(mae, 3), "n_train": split, "n_test": test.len()}));
+    }
+    Some(serde_json::Value::Object(out))
+}
+
+fn percentile(v: &[f64], q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let i = ((s.len() - 1) as f64 * q).round() as usize;
+    Some(s[i.min(s.len() - 1)])
+}
+
+/// report.json.
+pub fn build_report(params: &Params, pipeline: &Pipeline, run: &ReplayRun, n_reloaded: usize, timing: bool) -> serde_json::Value {
+    let mut slope_err = Vec::new();
+    let mut slip_err = Vec::new();
+    for s in &run.samples {
+        if let Some(t) = match_truth(s, &run.truth_samples) {
+            slope_err.push(s.slope_deg - t.slope_deg);
+            slip_err.push(s.slip_pct - t.slip_pct);
+        }
+    }
+    let all: Vec<SlipSample> = pipeline.samples().to_vec();
+    let sc = if run.truth_samples.is_empty() { None } else { scenarios(params, &run.samples, &run.truth_samples) };
+    let gap = sc.as_ref().and_then(|v| {
+        let g = |k: &str| -> Option<f64> {
+            let u = v.get("unsupervised")?.get(k)?.as_f64()?;
+            let a = v.get("automatic")?.get(k)?.as_f64()?;
+            let s = v.get("supervised")?.get(k)?.as_f64()?;
+            ((u - s).abs() > 1e-9).then(|| round(100.0 * (u - a) / (u - s), 2))
+        };
+        Some(json!({"slip_mae": g("slip_mae_pct"), "class_error": g("class_error_pct")}))
+    });
+    let st = pipeline.status();
+    let rt = (run.wall_s > 0.0).then(|| round(run.bag_s / run.wall_s, 2));
+    let med = percentile(&run.frame_ms, 0.5).map(|x| round(x, 2));
+    let p99 = percentile(&run.frame_ms, 0.99).map(|x| round(x, 2));
+    json!({
+        "slope_rms_deg": rms(&slope_err).map(|x| round(x, 3)),
+        "slip_measurement_rms_pct": rms(&slip_err).map(|x| round(x, 3)),
+        "samples": run.samples.len(),
+        "samples_total": all.len(),
+        "samples_reloaded": n_reloaded,
+        "samples_matched_to_truth": slope_err.len(),
+        "scenarios": sc,
+        "gap_closed_pct": gap,
+        "realtime_factor": if timing { json!(rt) } else { json!(null) },
+        "frame_ms_median": if timing { json!(med) } else { json!(null) },
+        "frame_ms_p99": if timing { json!(p99) } else { json!(null) },
+        "frames": st.n_frames,
+        "costmaps": run.n_costmaps,
+        "models": run.n_models,
+        "model_version": st.model_version,
+        "bag_seconds": round(run.bag_s, 3),
+        "drops": st.drops,
+        "features": params.features,
+        "plots": {
+            "slip_curves.png": "left: measured slip (%, y, -20..100) vs slope (deg, x, -20..20) per sample, coloured by learnt class, with the learnt curves; right: the same samples coloured by true terrain with the true curves",
+            "costmap.png": "left: predicted slip of the final window (0 % black .. 100 % white, unknown blue); right: true slip-curve value at the true slope per cell, same scale, odom x to the right, y up",
+            "clusters.png": "appearance features (f0 on x, f1 on y) of every sample, coloured by learnt class, with each class's mean",
+        },
+    })
+}
+
+fn print_summary(r: &serde_json::Value) {
+    let f = |v: &serde_json::Value| v.as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "n/a".into());
+    println!("samples: {}  frames: {}  models: {}", r["samples"], r["frames"], r["models"]);
+    println!("slope RMS: {} deg   slip measurement RMS: {} %", f(&r["slope_rms_deg"]), f(&r["slip_measurement_rms_pct"]));
+    if let Some(sc) = r["scenarios"].as_object() {
+        for (k, v) in sc {
+            println!("  {k:<13} class error {:>6} %   slip MAE {:>6} %", f(&v["class_error_pct"]), f(&v["slip_mae_pct"]));
+        }
+        println!("gap closed (slip MAE): {} %", f(&r["gap_closed_pct"]["slip_mae"]));
+    }
+    println!(
+        "speed: {}x real time, frame median {} ms, p99 {} ms",
+        f(&r["realtime_factor"]),
+        f(&r["frame_ms_median"]),
+        f(&r["frame_ms_p99"])
+    );
 }

@@ -1,10 +1,108 @@
-//! `slipmap train` (being built: see the issue that owns it).
+//! `slipmap train TABLE.csv --out model.json`: trains a terrain slip model on a sample table
+//! (all rows, or one split) and writes it as versioned JSON (write to a temporary file, then rename).
+
+use std::path::PathBuf;
+
+use anyhow::{anyhow, bail, Context, Result};
+use slipmap_learn::{ClassCount, Scenario, SlipEm};
+
+use crate::table::{featurize, FeatureKind, SampleRow, SampleTable, Split};
 
 /// Command-line arguments of `slipmap train`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Sample table (CSV, shared/docs/DATASETS.md).
+    pub table: PathBuf,
+    /// Output model JSON.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Train on this split only (`train` or `test`); default: all rows.
+    #[arg(long, value_parser = ["train", "test"])]
+    pub split: Option<String>,
+    /// Appearance features: the table's f0.. columns, or computed from patches.
+    #[arg(long, value_enum, default_value = "given")]
+    pub features: FeatureKind,
+    /// Training scenario (unsupervised, automatic, supervised).
+    #[arg(long, default_value = "automatic")]
+    pub scenario: String,
+    /// Number of terrain classes, or `auto` (BIC); default: the number of distinct labels (else 3).
+    #[arg(long)]
+    pub classes: Option<String>,
+    /// k-means++ restarts.
+    #[arg(long, default_value_t = 10)]
+    pub restarts: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Constrain slip-curve coefficients to be non-negative.
+    #[arg(long)]
+    pub nonneg: bool,
+    /// Uniform outlier component for non-modelled slip events (`on` or `off`).
+    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
+    pub outlier: String,
+}
 
 /// Runs `slipmap train`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`slipmap train` is not available in this build yet")
+pub fn run(args: Args) -> Result<()> {
+    let table = SampleTable::read(&args.table)?;
+    let scenario: Scenario = args.scenario.parse().map_err(|e| anyhow!("--scenario: {e}"))?;
+    let want = args.split.as_deref().map(|s| if s == "train" { Split::Train } else { Split::Test });
+    if want.is_some() && !table.has_split {
+        bail!("{}: line 1, column `split`: --split needs a split column", table.path.display());
+    }
+    let rows: Vec<&SampleRow> = table.rows.iter().filter(|r| want.is_none() || r.split == want).collect();
+    if rows.is_empty() {
+        bail!("{}: line 1, column `split`: no `{}` rows (empty split)", table.path.display(), args.split.as_deref().unwrap_or("any"));
+    }
+    let n_labels = table.label_names.len();
+    let classes: ClassCount = match &args.classes {
+        Some(c) => c.parse().map_err(|e| anyhow!("--classes: {e}"))?,
+        None if n_labels > 0 => ClassCount::Fixed(n_labels),
+        None => ClassCount::Fixed(3),
+    };
+    if let ClassCount::Fixed(k) = classes {
+        if rows.len() < k {
+            bail!("{}: line {}: {} rows, fewer than {k} classes", table.path.display(), rows[rows.len() - 1].line, rows.len());
+        }
+    }
+    if scenario == Scenario::Supervised {
+        if let Some(r) = rows.iter().find(|r| r.label.is_none()) {
+            bail!("{}: line {}, column `label`: the supervised scenario needs a label on every row", table.path.display(), r.line);
+        }
+    }
+    let (feats, _, spec) = featurize(args.features, &table, &rows, &[])?;
+    let ds = table.dataset(&rows, &feats)?;
+    let params = SlipEm::params(3)
+        .classes(if scenario == Scenario::Supervised { ClassCount::Fixed(n_labels.max(1)) } else { classes })
+        .scenario(scenario)
+        .n_restarts(args.restarts)
+        .seed(args.seed)
+        .nonneg(args.nonneg)
+        .outlier(args.outlier == "on")
+        .feature_spec(Some(spec));
+    let mut model = params.fit(&ds).with_context(|| format!("training on {}", table.path.display()))?;
+    if scenario == Scenario::Supervised {
+        model.summary_mut().class_names = table.label_names.clone();
+    }
+    let text = model.to_json()?;
+    let tmp = args.out.with_extension("json.tmp");
+    std::fs::write(&tmp, text + "\n").with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, &args.out).with_context(|| format!("renaming {} to {}", tmp.display(), args.out.display()))?;
+    let s = model.summary();
+    println!(
+        "trained {} classes ({} scenario) on {} samples: log-likelihood {:.2}, {} iterations (restart {} of {}); wrote {}",
+        model.n_classes(),
+        scenario,
+        s.n_samples,
+        s.log_likelihood,
+        s.n_iters,
+        s.best_restart,
+        s.n_restarts,
+        args.out.display()
+    );
+    for (j, c) in model.classes().iter().enumerate() {
+        let curve: Vec<String> = [0.0, 10.0, 20.0].iter().map(|y| format!("{:.1}", model.slip_curve_pct(j, *y))).collect();
+        println!("  class {j}: prior {:.3}, mean {:?}, slip at 0/10/20 deg = {} %, sigma {:.2} %", c.prior, c.mean, curve.join("/"), c.slip_var_pct2.sqrt());
+    }
+    Ok(())
 }

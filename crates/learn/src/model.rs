@@ -1,0 +1,452 @@
+//! A trained terrain slip model (paper Sec. II-C): per class a prior, a full-covariance
+//! Gaussian over appearance features and a slip curve `G(y) theta_j` with residual variance;
+//! optional outlier component; the basis and scaling; the feature spec; a training summary.
+//! Serialised as versioned JSON; loading validates versions and shapes.
+
+use serde::{Deserialize, Serialize};
+
+use crate::basis::{Basis, MAX_COEFS};
+use crate::error::{LearnError, Result};
+use crate::linalg::{cholesky_in_place, lower_inverse};
+use crate::params::{Scenario, MAX_CLASSES, MAX_FEATURES};
+use crate::dataset::SlipDataset;
+
+/// Model JSON format version written and read by this build.
+pub const MODEL_FORMAT_VERSION: u32 = 1;
+const LOG_2PI: f64 = 1.837_877_066_409_345_3;
+
+/// How the appearance features were computed (generic; the vision crate stores its state here).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FeatureSpec {
+    /// Feature kind (`given`, `rg`, `texton`, ...).
+    pub kind: String,
+    /// Number of features per sample.
+    pub dim: usize,
+    /// Kind-specific state (e.g. texton dictionary, Isomap embedding).
+    pub state: serde_json::Value,
+}
+
+/// One terrain class.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TerrainClass {
+    /// Prior probability pi_j.
+    pub prior: f64,
+    /// Mean of the appearance features (d values).
+    pub mean: Vec<f64>,
+    /// Covariance of the appearance features, row-major d x d.
+    pub cov: Vec<f64>,
+    /// Slip-curve coefficients theta_j (one per basis function, then the constant; slip in %).
+    pub theta: Vec<f64>,
+    /// Slip residual variance sigma_j^2 (%^2).
+    pub slip_var_pct2: f64,
+}
+
+/// Uniform outlier component over the training slip range, for non-modelled slip events.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OutlierModel {
+    /// Fraction of samples whose slip is an outlier.
+    pub weight: f64,
+    /// Lower end of the uniform slip range (%).
+    pub slip_min_pct: f64,
+    /// Upper end of the uniform slip range (%).
+    pub slip_max_pct: f64,
+}
+
+/// How the model was trained.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct TrainingSummary {
+    /// Scenario used.
+    pub scenario: Scenario,
+    /// Number of training samples.
+    pub n_samples: usize,
+    /// Restarts run.
+    pub n_restarts: usize,
+    /// Index of the restart kept (best log-likelihood).
+    pub best_restart: usize,
+    /// EM iterations of the kept restart.
+    pub n_iters: usize,
+    /// Whether the kept restart met the tolerance before the cap.
+    pub converged: bool,
+    /// Final total log-likelihood of the kept restart (nats).
+    pub log_likelihood: f64,
+    /// Total log-likelihood at every EM iteration of the kept restart (nats).
+    pub log_likelihood_trace: Vec<f64>,
+    /// BIC of the chosen model (when `classes: auto`).
+    pub bic: Option<f64>,
+    /// BIC per candidate class count (when `classes: auto`), sorted by class count.
+    pub bic_by_classes: Vec<(usize, f64)>,
+    /// Seed used.
+    pub seed: u64,
+    /// Fraction of training samples whose slip was judged an outlier (outlier component on).
+    pub outlier_frac: Option<f64>,
+    /// Names of the classes when known (supervised training), by class index.
+    #[serde(default)]
+    pub class_names: Vec<String>,
+}
+
+/// Prediction for one query (appearance features and slope).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlipPrediction {
+    /// Terrain class from vision only (paper: argmax_j pi_j N(x; mu_j, Sigma_j)).
+    pub class: usize,
+    /// Posterior probability of that class given the features.
+    pub class_prob: f64,
+    /// Slip (%) from that class's curve (paper's hard rule).
+    pub slip_pct: f64,
+    /// Mixture-of-experts slip mean (%): sum_j P(j|x) G(y) theta_j.
+    pub slip_mean_pct: f64,
+    /// Predictive standard deviation (%) of the mixture (includes each class's sigma_j).
+    pub slip_std_pct: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+struct ClassCache {
+    log_norm: f64,
+    linv: Vec<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SlipModelFile {
+    version: u32,
+    n_features: usize,
+    basis: Basis,
+    classes: Vec<TerrainClass>,
+    outlier: Option<OutlierModel>,
+    feature_spec: Option<FeatureSpec>,
+    summary: TrainingSummary,
+}
+
+/// A trained terrain slip model (`Clone + Send + Sync`); serialises as versioned JSON.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "SlipModelFile", into = "SlipModelFile")]
+pub struct SlipModel {
+    file: SlipModelFile,
+    cache: Vec<ClassCache>,
+}
+
+impl From<SlipModel> for SlipModelFile {
+    fn from(m: SlipModel) -> Self {
+        m.file
+    }
+}
+
+impl TryFrom<SlipModelFile> for SlipModel {
+    type Error = LearnError;
+    fn try_from(f: SlipModelFile) -> Result<Self> {
+        if f.version != MODEL_FORMAT_VERSION {
+            return Err(LearnError::ModelVersion { found: f.version, supported: MODEL_FORMAT_VERSION });
+        }
+        SlipModel::build(f.n_features, f.basis, f.classes, f.outlier, f.feature_spec, f.summary)
+    }
+}
+
+fn shape(what: String) -> LearnError {
+    LearnError::ModelShape { what }
+}
+
+impl SlipModel {
+    /// Assembles and validates a model (shapes, finite values, SPD covariances, priors).
+    pub fn build(
+        n_features: usize,
+        basis: Basis,
+        classes: Vec<TerrainClass>,
+        outlier: Option<OutlierModel>,
+        feature_spec: Option<FeatureSpec>,
+        summary: TrainingSummary,
+    ) -> Result<Self> {
+        let d = n_features;
+        if d == 0 || d > MAX_FEATURES {
+            return Err(shape(format!("n_features = {d}, must be in 1..={MAX_FEATURES}")));
+        }
+        basis.check().map_err(|e| shape(e.to_string()))?;
+        let p = basis.n_coefs();
+        if p > MAX_COEFS {
+            return Err(shape(format!("{p} curve coefficients, at most {MAX_COEFS}")));
+        }
+        if classes.is_empty() || classes.len() > MAX_CLASSES {
+            return Err(shape(format!("{} classes, must be in 1..={MAX_CLASSES}", classes.len())));
+        }
+        let mut cache = Vec::with_capacity(classes.len());
+        let mut prior_sum = 0.0;
+        for (j, c) in classes.iter().enumerate() {
+            if c.mean.len() != d || c.cov.len() != d * d || c.theta.len() != p {
+                return Err(shape(format!(
+                    "class {j}: mean {} (want {d}), cov {} (want {}), theta {} (want {p})",
+                    c.mean.len(),
+                    c.cov.len(),
+                    d * d,
+                    c.theta.len()
+                )));
+            }
+            let finite = c.mean.iter().chain(&c.cov).chain(&c.theta).all(|v| v.is_finite());
+            if !finite || !(c.prior.is_finite() && c.prior >= 0.0) || !(c.slip_var_pct2.is_finite() && c.slip_var_pct2 > 0.0) {
+                return Err(shape(format!("class {j}: non-finite or out-of-range values (prior >= 0, slip_var_pct2 > 0)")));
+            }
+            prior_sum += c.prior;
+            let mut l = c.cov.clone();
+            if !cholesky_in_place(&mut l, d) {
+                return Err(shape(format!("class {j}: covariance is not positive definite")));
+            }
+            let logdet: f64 = (0..d).map(|i| l[i * d + i].ln()).sum::<f64>() * 2.0;
+            let mut linv = vec![0.0; d * d];
+            lower_inverse(&l, d, &mut linv);
+            let log_norm = c.prior.max(1e-300).ln() - 0.5 * (d as f64 * LOG_2PI + logdet);
+            cache.push(ClassCache { log_norm, linv });
+        }
+        if (prior_sum - 1.0).abs() > 1e-6 {
+            return Err(shape(format!("class priors sum to {prior_sum}, not 1")));
+        }
+        if let Some(o) = &outlier {
+            if !(o.weight >= 0.0 && o.weight < 1.0 && o.slip_min_pct.is_finite() && o.slip_max_pct > o.slip_min_pct) {
+                return Err(shape("outlier component: need 0 <= weight < 1 and slip_min_pct < slip_max_pct".into()));
+            }
+        }
+        if let Some(fs) = &feature_spec {
+            if fs.dim != d {
+                return Err(shape(format!("feature spec dim {} but model has {d} features", fs.dim)));
+            }
+        }
+        let file = SlipModelFile { version: MODEL_FORMAT_VERSION, n_features: d, basis, classes, outlier, feature_spec, summary };
+        Ok(SlipModel { file, cache })
+    }
+
+    /// Number of terrain classes.
+    pub fn n_classes(&self) -> usize {
+        self.file.classes.len()
+    }
+    /// Number of appearance features per sample.
+    pub fn n_features(&self) -> usize {
+        self.file.n_features
+    }
+    /// The slip-curve basis and slope scaling.
+    pub fn basis(&self) -> &Basis {
+        &self.file.basis
+    }
+    /// The terrain classes.
+    pub fn classes(&self) -> &[TerrainClass] {
+        &self.file.classes
+    }
+    /// The outlier component, if trained with one.
+    pub fn outlier(&self) -> Option<&OutlierModel> {
+        self.file.outlier.as_ref()
+    }
+    /// How the features were computed, if recorded.
+    pub fn feature_spec(&self) -> Option<&FeatureSpec> {
+        self.file.feature_spec.as_ref()
+    }
+    /// Records how the features were computed (dim must match).
+    pub fn set_feature_spec(&mut self, spec: Option<FeatureSpec>) -> Result<()> {
+        if let Some(s) = &spec {
+            if s.dim != self.n_features() {
+                return Err(shape(format!("feature spec dim {} but model has {} features", s.dim, self.n_features())));
+            }
+        }
+        self.file.feature_spec = spec;
+        Ok(())
+    }
+    /// How the model was trained.
+    pub fn summary(&self) -> &TrainingSummary {
+        &self.file.summary
+    }
+    /// Mutable training summary (e.g. to record class names).
+    pub fn summary_mut(&mut self) -> &mut TrainingSummary {
+        &mut self.file.summary
+    }
+
+    /// Slip (%) of class `class`'s curve at `slope_deg` (0 for an unknown class).
+    pub fn slip_curve_pct(&self, class: usize, slope_deg: f64) -> f64 {
+        self.file.classes.get(class).map_or(0.0, |c| self.file.basis.eval(slope_deg, &c.theta))
+    }
+
+    /// Writes `log pi_j + log N(x; mu_j, Sigma_j)` for every class into `out`.
+    pub fn vision_log_joint(&self, features: &[f64], out: &mut [f64]) -> Result<()> {
+        let d = self.n_features();
+        if features.len() != d {
+            return Err(LearnError::FeatureDim { expected: d, got: features.len() });
+        }
+        if out.len() < self.n_classes() {
+            return Err(LearnError::Shape { what: format!("output has {} slots for {} classes", out.len(), self.n_classes()) });
+        }
+        if features.iter().any(|v| !v.is_finite()) {
+            return Err(LearnError::NonFinite { what: "features", index: 0 });
+        }
+        for ((c, cc), o) in self.file.classes.iter().zip(&self.cache).zip(out.iter_mut()) {
+            let mut maha = 0.0;
+            for i in 0..d {
+                let mut s = 0.0;
+                for k in 0..=i {
+                    s += cc.linv[i * d + k] * (features[k] - c.mean[k]);
+                }
+                maha += s * s;
+            }
+            *o = cc.log_norm - 0.5 * maha;
+        }
+        Ok(())
+    }
+
+    /// Posterior class probabilities P(j | x) from vision only, into `out` (length n_classes).
+    pub fn class_probs(&self, features: &[f64], out: &mut [f64]) -> Result<()> {
+        self.vision_log_joint(features, out)?;
+        let k = self.n_classes();
+        let m = out[..k].iter().fold(f64::NEG_INFINITY, |a, b| a.max(*b));
+        let mut s = 0.0;
+        for v in &mut out[..k] {
+            *v = (*v - m).exp();
+            s += *v;
+        }
+        for v in &mut out[..k] {
+            *v /= s;
+        }
+        Ok(())
+    }
+
+    /// Predicts terrain class and slip for features `features` on a cell of slope `slope_deg`.
+    ///
+    /// ```
+    /// # use slipmap_learn::{SlipDataset, SlipEm};
+    /// # let ds = SlipDataset::new(1, vec![0.0, 0.1, 1.0, 1.1], vec![0.0, 10.0, 0.0, 10.0], vec![0.0, 10.0, 0.0, 30.0]).unwrap();
+    /// # let model = SlipEm::params(2).fit(&ds).unwrap();
+    /// let p = model.predict(&[1.05], 5.0).unwrap();
+    /// assert!(p.class_prob > 0.5 && p.slip_std_pct >= 0.0);
+    /// ```
+    pub fn predict(&self, features: &[f64], slope_deg: f64) -> Result<SlipPrediction> {
+        if !slope_deg.is_finite() {
+            return Err(LearnError::NonFinite { what: "slope_deg", index: 0 });
+        }
+        let mut probs = [0.0; MAX_CLASSES];
+        self.class_probs(features, &mut probs)?;
+        let k = self.n_classes();
+        let mut class = 0;
+        for j in 1..k {
+            if probs[j] > probs[class] {
+                class = j;
+            }
+        }
+        let mut mean = 0.0;
+        let mut second = 0.0;
+        let mut curve_class = 0.0;
+        for (j, c) in self.file.classes.iter().enumerate() {
+            let s = self.file.basis.eval(slope_deg, &c.theta);
+            if j == class {
+                curve_class = s;
+            }
+            mean += probs[j] * s;
+            second += probs[j] * (c.slip_var_pct2 + s * s);
+        }
+        let var = (second - mean * mean).max(0.0);
+        Ok(SlipPrediction { class, class_prob: probs[class], slip_pct: curve_class, slip_mean_pct: mean, slip_std_pct: var.sqrt() })
+    }
+
+    /// Joint posterior P(j | x, y, z) of a labelled training-style sample (vision and slip,
+    /// including the outlier component when present), into `out` (length n_classes).
+    pub fn responsibilities(&self, features: &[f64], slope_deg: f64, slip_pct: f64, out: &mut [f64]) -> Result<()> {
+        if !(slope_deg.is_finite() && slip_pct.is_finite()) {
+            return Err(LearnError::NonFinite { what: "slope_deg/slip_pct", index: 0 });
+        }
+        self.vision_log_joint(features, out)?;
+        let k = self.n_classes();
+        for (o, c) in out[..k].iter_mut().zip(&self.file.classes) {
+            let r = slip_pct - self.file.basis.eval(slope_deg, &c.theta);
+            let ls = -0.5 * (LOG_2PI + c.slip_var_pct2.ln()) - 0.5 * r * r / c.slip_var_pct2;
+            *o += match &self.file.outlier {
+                None => ls,
+                Some(ou) => {
+                    let a = (1.0 - ou.weight).ln() + ls;
+                    let b = ou.weight.max(1e-300).ln() - (ou.slip_max_pct - ou.slip_min_pct).ln();
+                    let m = a.max(b);
+                    m + ((a - m).exp() + (b - m).exp()).ln()
+                }
+            };
+        }
+        let m = out[..k].iter().fold(f64::NEG_INFINITY, |a, b| a.max(*b));
+        let mut s = 0.0;
+        for v in &mut out[..k] {
+            *v = (*v - m).exp();
+            s += *v;
+        }
+        for v in &mut out[..k] {
+            *v /= s;
+        }
+        Ok(())
+    }
+
+    /// Predicts every sample of a data set.
+    pub fn predict_dataset(&self, dataset: &SlipDataset) -> Result<Vec<SlipPrediction>> {
+        (0..dataset.len()).map(|i| self.predict(dataset.features_of(i), dataset.slope_deg()[i])).collect()
+    }
+
+    /// Model as pretty JSON text (format version [`MODEL_FORMAT_VERSION`]).
+    pub fn to_json(&self) -> Result<String> {
+        serde_json::to_string_pretty(&self.file).map_err(|e| LearnError::Json(e.to_string()))
+    }
+
+    /// Parses and validates a model from JSON text (rejects wrong version or shapes).
+    pub fn from_json(text: &str) -> Result<Self> {
+        let v: serde_json::Value = serde_json::from_str(text).map_err(|e| LearnError::Json(e.to_string()))?;
+        if let Some(found) = v.get("version").and_then(|x| x.as_u64()) {
+            if found != u64::from(MODEL_FORMAT_VERSION) {
+                return Err(LearnError::ModelVersion { found: found.min(u64::from(u32::MAX)) as u32, supported: MODEL_FORMAT_VERSION });
+            }
+        }
+        let f: SlipModelFile = serde_json::from_value(v).map_err(|e| LearnError::Json(e.to_string()))?;
+        SlipModel::try_from(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn toy() -> SlipModel {
+        let classes = vec![
+            TerrainClass { prior: 0.5, mean: vec![0.0, 0.0], cov: vec![1.0, 0.0, 0.0, 1.0], theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, 5.0], slip_var_pct2: 4.0 },
+            TerrainClass { prior: 0.5, mean: vec![3.0, 0.0], cov: vec![1.0, 0.2, 0.2, 1.0], theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, 25.0], slip_var_pct2: 9.0 },
+        ];
+        SlipModel::build(2, Basis::paper(), classes, None, None, TrainingSummary::default()).unwrap()
+    }
+
+    #[test]
+    fn json_round_trip() {
+        let m = toy();
+        let back = SlipModel::from_json(&m.to_json().unwrap()).unwrap();
+        assert_eq!(m, back);
+        let p = back.predict(&[3.0, 0.0], 4.0).unwrap();
+        assert_eq!(p.class, 1);
+        assert!((p.slip_pct - 25.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rejects_wrong_version() {
+        let text = toy().to_json().unwrap().replace("\"version\": 1", "\"version\": 2");
+        assert!(matches!(SlipModel::from_json(&text), Err(LearnError::ModelVersion { found: 2, supported: 1 })));
+    }
+
+    #[test]
+    fn rejects_wrong_shape() {
+        let mut v: serde_json::Value = serde_json::from_str(&toy().to_json().unwrap()).unwrap();
+        v["classes"][0]["theta"] = serde_json::json!([1.0, 2.0]);
+        let err = SlipModel::from_json(&v.to_string()).unwrap_err();
+        assert!(matches!(err, LearnError::ModelShape { .. }), "{err}");
+        assert!(err.to_string().contains("theta 2 (want 6)"), "{err}");
+        let mut v: serde_json::Value = serde_json::from_str(&toy().to_json().unwrap()).unwrap();
+        v["classes"][1]["cov"] = serde_json::json!([1.0, 2.0, 2.0, 1.0]);
+        assert!(matches!(SlipModel::from_json(&v.to_string()), Err(LearnError::ModelShape { .. })));
+        assert!(matches!(SlipModel::from_json("{not json"), Err(LearnError::Json(_))));
+    }
+
+    #[test]
+    fn predictive_std_is_mixture_std() {
+        let m = toy();
+        // Half-way between the classes: P = 1/2 each by symmetry in x0 only if covs equal; use class probs.
+        let mut pr = [0.0; 2];
+        m.class_probs(&[1.5, 0.0], &mut pr).unwrap();
+        let p = m.predict(&[1.5, 0.0], 0.0).unwrap();
+        let mean = pr[0] * 5.0 + pr[1] * 25.0;
+        let var = pr[0] * (4.0 + 25.0) + pr[1] * (9.0 + 625.0) - mean * mean;
+        assert!((p.slip_mean_pct - mean).abs() < 1e-9);
+        assert!((p.slip_std_pct - var.sqrt()).abs() < 1e-9);
+        assert!((pr[0] + pr[1] - 1.0).abs() < 1e-12);
+        assert!(m.predict(&[1.0], 0.0).is_err());
+    }
+}

@@ -1,0 +1,101 @@
+//! One enum over the message types that cross the node's DDS boundary as inputs (sensors,
+//! odometry, transforms, clock), so bags and the simulator stream can be published and
+//! received generically.
+
+use slipmap_msgs::{
+    geometry_msgs::PoseStamped, nav_msgs::Odometry, rosgraph_msgs::Clock, sensor_msgs::CameraInfo,
+    sensor_msgs::Image, sensor_msgs::Imu, stereo_msgs::DisparityImage, tf2_msgs::TFMessage,
+    RosMessage,
+};
+
+use crate::error::{NodeError, Result};
+
+/// A sensor, odometry, transform or clock message of a known ROS 2 type.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AnyMsg {
+    /// `sensor_msgs/msg/Image` (mono8, rgb8, bgr8).
+    Image(Image),
+    /// `sensor_msgs/msg/CameraInfo`.
+    CameraInfo(CameraInfo),
+    /// `sensor_msgs/msg/Imu`.
+    Imu(Imu),
+    /// `nav_msgs/msg/Odometry` (wheel or visual odometry).
+    Odometry(Odometry),
+    /// `geometry_msgs/msg/PoseStamped` (fused global pose).
+    PoseStamped(PoseStamped),
+    /// `tf2_msgs/msg/TFMessage` (/tf and /tf_static).
+    Tf(TFMessage),
+    /// `stereo_msgs/msg/DisparityImage`.
+    Disparity(DisparityImage),
+    /// `rosgraph_msgs/msg/Clock`.
+    Clock(Clock),
+}
+
+macro_rules! any_msg_types {
+    ($($variant:ident => $ty:ty),* $(,)?) => {
+        impl AnyMsg {
+            /// The ROS 2 type name (`pkg/msg/Type`).
+            pub fn type_name(&self) -> &'static str {
+                match self {
+                    $(AnyMsg::$variant(_) => <$ty as RosMessage>::TYPE_NAME,)*
+                }
+            }
+
+            /// Decodes CDR bytes (with their 4-byte encapsulation header) of the ROS 2 type
+            /// `type_name`; unknown types and malformed bytes are errors.
+            pub fn from_cdr(type_name: &str, bytes: &[u8]) -> Result<AnyMsg> {
+                $(
+                    if type_name == <$ty as RosMessage>::TYPE_NAME {
+                        return slipmap_msgs::decode_cdr::<$ty>(bytes)
+                            .map(AnyMsg::$variant)
+                            .map_err(|e| NodeError::Pipeline(format!("decoding {type_name}: {e}")));
+                    }
+                )*
+                Err(NodeError::Pipeline(format!(
+                    "type {type_name} is not one the node publishes or subscribes to"
+                )))
+            }
+
+            /// True when `type_name` is one of the types this enum carries.
+            pub fn supports(type_name: &str) -> bool {
+                [$(<$ty as RosMessage>::TYPE_NAME),*].contains(&type_name)
+            }
+        }
+    };
+}
+
+any_msg_types! {
+    Image => Image,
+    CameraInfo => CameraInfo,
+    Imu => Imu,
+    Odometry => Odometry,
+    PoseStamped => PoseStamped,
+    Tf => TFMessage,
+    Disparity => DisparityImage,
+    Clock => Clock,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trips_through_cdr_by_type_name() {
+        let mut odom = Odometry::default();
+        odom.twist.twist.linear.x = 0.75;
+        odom.header.frame_id = "odom".into();
+        let bytes = slipmap_msgs::encode_cdr(&odom).unwrap();
+        let back = AnyMsg::from_cdr("nav_msgs/msg/Odometry", &bytes).unwrap();
+        assert_eq!(back, AnyMsg::Odometry(odom));
+        assert_eq!(back.type_name(), "nav_msgs/msg/Odometry");
+        assert!(AnyMsg::supports("sensor_msgs/msg/Image"));
+        assert!(!AnyMsg::supports("std_msgs/msg/String"));
+    }
+
+    #[test]
+    fn bad_input_is_an_error() {
+        assert!(AnyMsg::from_cdr("std_msgs/msg/String", &[0, 1, 0, 0]).is_err());
+        assert!(AnyMsg::from_cdr("nav_msgs/msg/Odometry", &[0, 1, 0, 0, 3]).is_err());
+        assert!(AnyMsg::from_cdr("sensor_msgs/msg/Image", &[]).is_err());
+    }
+}

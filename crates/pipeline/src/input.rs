@@ -1,0 +1,504 @@
+//! The input layer: ROS messages (slipmap-msgs) in, domain types out (`TryFrom`), with a named
+//! drop reason for everything refused. Nothing here panics on bad data.
+
+use std::sync::Arc;
+
+use image::{GrayImage, RgbImage};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use slipmap_msgs::geometry_msgs;
+use slipmap_msgs::nav_msgs::Odometry;
+use slipmap_msgs::rosgraph_msgs::Clock;
+use slipmap_msgs::sensor_msgs::{CameraInfo, Image, Imu};
+use slipmap_msgs::stereo_msgs::DisparityImage;
+use slipmap_msgs::tf2_msgs::TFMessage;
+use slipmap_msgs::{geometry_msgs::PoseStamped, RosMessage};
+
+use crate::params::Params;
+
+/// Why an input message (or a frame built from several) was dropped; the names are the keys of
+/// the drop counters in the status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum DropReason {
+    /// Image encoding other than mono8 / rgb8 / bgr8 (or disparity not 32FC1).
+    BadEncoding,
+    /// Image size, step or data length inconsistent.
+    BadImageSize,
+    /// A NaN or infinite value in a pose, twist, quaternion or calibration.
+    NonFinite,
+    /// A stamp older than the newest one already seen on the same topic.
+    OutOfOrder,
+    /// The clock (or a topic's stamps) jumped backwards: the map was reset.
+    ClockJumpBackwards,
+    /// A stereo frame arrived before both camera infos.
+    MissingCameraInfo,
+    /// A camera info with a non-positive focal length or baseline.
+    BadCameraInfo,
+    /// A frame whose camera frame is not linked to base_link by tf.
+    UnknownFrame,
+    /// An odometry message in a frame other than the odom frame / base frame.
+    WrongFrame,
+    /// A stereo image without its partner within the tolerance.
+    UnpairedImage,
+    /// A frame with no visual odometry around its stamp.
+    NoOdometry,
+    /// The internal stereo matcher failed on a frame.
+    StereoFailed,
+    /// A frame skipped by `frame_decimation`.
+    Decimated,
+    /// Feature extraction failed on a patch (e.g. rg on a grey camera).
+    FeatureFailed,
+    /// A traversed cell without an appearance patch (no sample).
+    CellWithoutPatch,
+    /// A traversed cell without a valid slope (no sample).
+    CellWithoutSlope,
+    /// A traversed cell with too few slip measurements (no sample).
+    CellFewMeasurements,
+    /// A message on a topic the pipeline does not use.
+    UnknownTopic,
+    /// A message that failed to decode (CDR).
+    Undecodable,
+}
+
+impl DropReason {
+    /// Snake-case name used in status messages and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            DropReason::BadEncoding => "bad_encoding",
+            DropReason::BadImageSize => "bad_image_size",
+            DropReason::NonFinite => "non_finite",
+            DropReason::OutOfOrder => "out_of_order",
+            DropReason::ClockJumpBackwards => "clock_jump_backwards",
+            DropReason::MissingCameraInfo => "missing_camera_info",
+            DropReason::BadCameraInfo => "bad_camera_info",
+            DropReason::UnknownFrame => "unknown_frame",
+            DropReason::WrongFrame => "wrong_frame",
+            DropReason::UnpairedImage => "unpaired_image",
+            DropReason::NoOdometry => "no_odometry",
+            DropReason::StereoFailed => "stereo_failed",
+            DropReason::Decimated => "decimated",
+            DropReason::FeatureFailed => "feature_failed",
+            DropReason::CellWithoutPatch => "cell_without_patch",
+            DropReason::CellWithoutSlope => "cell_without_slope",
+            DropReason::CellFewMeasurements => "cell_few_measurements",
+            DropReason::UnknownTopic => "unknown_topic",
+            DropReason::Undecodable => "undecodable",
+        }
+    }
+}
+
+/// One decoded input message, as the node's callbacks or a bag reader hand it over.
+#[derive(Debug, Clone)]
+pub enum Input {
+    /// Left rectified image.
+    LeftImage(Image),
+    /// Right rectified image.
+    RightImage(Image),
+    /// Left camera info.
+    LeftInfo(CameraInfo),
+    /// Right camera info.
+    RightInfo(CameraInfo),
+    /// Disparity image (replaces internal stereo).
+    Disparity(DisparityImage),
+    /// IMU sample.
+    Imu(Imu),
+    /// Fused global pose (tilt source when the IMU has no orientation).
+    GlobalPose(PoseStamped),
+    /// Wheel odometry (commanded velocity).
+    WheelOdom(Odometry),
+    /// Visual odometry (actual motion, odom pose).
+    VoOdom(Odometry),
+    /// Dynamic transforms.
+    Tf(TFMessage),
+    /// Static transforms.
+    TfStatic(TFMessage),
+    /// Simulation clock.
+    Clock(Clock),
+}
+
+fn decode<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, DropReason> {
+    slipmap_msgs::decode_cdr::<T>(bytes).map_err(|_| DropReason::Undecodable)
+}
+
+impl Input {
+    /// Decodes a CDR message received on `topic` into the input it feeds, using the topic
+    /// parameters; `Err(UnknownTopic)` for topics the pipeline does not use.
+    pub fn decode(params: &Params, topic: &str, cdr: &[u8]) -> Result<Input, DropReason> {
+        let t = topic;
+        Ok(if t == params.left_image_topic {
+            Input::LeftImage(decode(cdr)?)
+        } else if t == params.right_image_topic {
+            Input::RightImage(decode(cdr)?)
+        } else if t == params.left_info_topic {
+            Input::LeftInfo(decode(cdr)?)
+        } else if t == params.right_info_topic {
+            Input::RightInfo(decode(cdr)?)
+        } else if t == params.disparity_topic {
+            Input::Disparity(decode(cdr)?)
+        } else if t == params.imu_topic {
+            Input::Imu(decode(cdr)?)
+        } else if t == params.global_pose_topic {
+            Input::GlobalPose(decode(cdr)?)
+        } else if t == params.wheel_odom_topic {
+            Input::WheelOdom(decode(cdr)?)
+        } else if t == params.vo_odom_topic {
+            Input::VoOdom(decode(cdr)?)
+        } else if t == params.tf_topic {
+            Input::Tf(decode(cdr)?)
+        } else if t == params.tf_static_topic {
+            Input::TfStatic(decode(cdr)?)
+        } else if t == "/clock" {
+            Input::Clock(decode(cdr)?)
+        } else {
+            return Err(DropReason::UnknownTopic);
+        })
+    }
+
+    /// The ROS 2 type name expected on each subscribed topic (topic, type), for subscribers.
+    pub fn subscriptions(params: &Params) -> Vec<(String, &'static str)> {
+        vec![
+            (params.left_image_topic.clone(), Image::TYPE_NAME),
+            (params.right_image_topic.clone(), Image::TYPE_NAME),
+            (params.left_info_topic.clone(), CameraInfo::TYPE_NAME),
+            (params.right_info_topic.clone(), CameraInfo::TYPE_NAME),
+            (params.disparity_topic.clone(), DisparityImage::TYPE_NAME),
+            (params.imu_topic.clone(), Imu::TYPE_NAME),
+            (params.global_pose_topic.clone(), PoseStamped::TYPE_NAME),
+            (params.wheel_odom_topic.clone(), Odometry::TYPE_NAME),
+            (params.vo_odom_topic.clone(), Odometry::TYPE_NAME),
+            (params.tf_topic.clone(), TFMessage::TYPE_NAME),
+            (params.tf_static_topic.clone(), TFMessage::TYPE_NAME),
+            ("/clock".to_string(), Clock::TYPE_NAME),
+        ]
+    }
+
+    /// Header stamp (ns) of the message (the clock value for /clock; 0 for a TFMessage).
+    pub fn header_stamp_ns(&self) -> i64 {
+        match self {
+            Input::LeftImage(m) | Input::RightImage(m) => m.header.stamp.to_nanos(),
+            Input::LeftInfo(m) | Input::RightInfo(m) => m.header.stamp.to_nanos(),
+            Input::Disparity(m) => m.header.stamp.to_nanos(),
+            Input::Imu(m) => m.header.stamp.to_nanos(),
+            Input::GlobalPose(m) => m.header.stamp.to_nanos(),
+            Input::WheelOdom(m) | Input::VoOdom(m) => m.header.stamp.to_nanos(),
+            Input::Tf(m) | Input::TfStatic(m) => m.transforms.first().map(|t| t.header.stamp.to_nanos()).unwrap_or(0),
+            Input::Clock(m) => m.clock.to_nanos(),
+        }
+    }
+}
+
+/// A rectified camera picture: RGB or grey, 8 bit.
+#[derive(Debug, Clone)]
+pub enum Picture {
+    /// 8-bit RGB.
+    Rgb(RgbImage),
+    /// 8-bit grey.
+    Gray(GrayImage),
+}
+
+impl Picture {
+    /// Width and height (px).
+    pub fn size_px(&self) -> (u32, u32) {
+        match self {
+            Picture::Rgb(i) => i.dimensions(),
+            Picture::Gray(i) => i.dimensions(),
+        }
+    }
+
+    /// Grey (luma) version for stereo matching.
+    pub fn to_gray(&self) -> GrayImage {
+        match self {
+            Picture::Gray(g) => g.clone(),
+            Picture::Rgb(c) => {
+                let (w, h) = c.dimensions();
+                let mut g = GrayImage::new(w, h);
+                for (d, s) in g.pixels_mut().zip(c.pixels()) {
+                    let y = (77 * u32::from(s[0]) + 150 * u32::from(s[1]) + 29 * u32::from(s[2]) + 128) >> 8;
+                    d[0] = y.min(255) as u8;
+                }
+                g
+            }
+        }
+    }
+}
+
+/// A decoded camera image with its optical frame.
+#[derive(Debug, Clone)]
+pub struct ImageFrame {
+    /// Optical frame id of the camera.
+    pub frame_id: String,
+    /// The picture (shared, images are large).
+    pub picture: Arc<Picture>,
+}
+
+impl TryFrom<&Image> for ImageFrame {
+    type Error = DropReason;
+    fn try_from(m: &Image) -> Result<Self, DropReason> {
+        let (w, h) = (m.width, m.height);
+        let ch: u32 = match m.encoding.as_str() {
+            "mono8" | "8UC1" => 1,
+            "rgb8" | "bgr8" | "8UC3" => 3,
+            _ => return Err(DropReason::BadEncoding),
+        };
+        if w == 0 || h == 0 || m.step < w.saturating_mul(ch) {
+            return Err(DropReason::BadImageSize);
+        }
+        let need = (m.step as usize).checked_mul(h as usize).ok_or(DropReason::BadImageSize)?;
+        if m.data.len() < need {
+            return Err(DropReason::BadImageSize);
+        }
+        let row = (w * ch) as usize;
+        let mut buf = Vec::with_capacity(row * h as usize);
+        for r in 0..h as usize {
+            let s = r * m.step as usize;
+            buf.extend_from_slice(&m.data[s..s + row]);
+        }
+        let picture = if ch == 1 {
+            Picture::Gray(GrayImage::from_raw(w, h, buf).ok_or(DropReason::BadImageSize)?)
+        } else {
+            if m.encoding == "bgr8" {
+                for px in buf.chunks_exact_mut(3) {
+                    px.swap(0, 2);
+                }
+            }
+            Picture::Rgb(RgbImage::from_raw(w, h, buf).ok_or(DropReason::BadImageSize)?)
+        };
+        Ok(ImageFrame { frame_id: m.header.frame_id.clone(), picture: Arc::new(picture) })
+    }
+}
+
+/// Calibration of one rectified camera (CameraInfo K and P).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraModel {
+    /// Optical frame id.
+    pub frame_id: String,
+    /// Image width (px).
+    pub width_px: u32,
+    /// Image height (px).
+    pub height_px: u32,
+    /// Intrinsics K, row-major.
+    pub k: [f64; 9],
+    /// Projection P, row-major (P[3] = -fx * baseline for the right camera).
+    pub p: [f64; 12],
+}
+
+impl TryFrom<&CameraInfo> for CameraModel {
+    type Error = DropReason;
+    fn try_from(m: &CameraInfo) -> Result<Self, DropReason> {
+        if m.k.iter().chain(m.p.iter()).any(|v| !v.is_finite()) {
+            return Err(DropReason::NonFinite);
+        }
+        if !(m.k[0] > 0.0 && m.k[4] > 0.0) || m.width == 0 || m.height == 0 {
+            return Err(DropReason::BadCameraInfo);
+        }
+        Ok(CameraModel { frame_id: m.header.frame_id.clone(), width_px: m.width, height_px: m.height, k: m.k, p: m.p })
+    }
+}
+
+/// A disparity map (px, NaN or <= 0 invalid) with its reprojection constants.
+#[derive(Debug, Clone)]
+pub struct DisparityFrame {
+    /// Optical frame id of the left camera.
+    pub frame_id: String,
+    /// Width (px).
+    pub width_px: u32,
+    /// Height (px).
+    pub height_px: u32,
+    /// Disparities, row-major (px).
+    pub disparity_px: Arc<Vec<f32>>,
+    /// Focal length (px).
+    pub focal_px: f64,
+    /// Baseline (m).
+    pub baseline_m: f64,
+}
+
+impl TryFrom<&DisparityImage> for DisparityFrame {
+    type Error = DropReason;
+    fn try_from(m: &DisparityImage) -> Result<Self, DropReason> {
+        let img = &m.image;
+        if img.encoding != "32FC1" {
+            return Err(DropReason::BadEncoding);
+        }
+        if !(m.f.is_finite() && m.t.is_finite()) {
+            return Err(DropReason::NonFinite);
+        }
+        if !(m.f > 0.0 && m.t.abs() > 0.0) {
+            return Err(DropReason::BadCameraInfo);
+        }
+        let (w, h) = (img.width as usize, img.height as usize);
+        if w == 0 || h == 0 || (img.step as usize) < 4 * w || img.data.len() < img.step as usize * h {
+            return Err(DropReason::BadImageSize);
+        }
+        let mut d = Vec::with_capacity(w * h);
+        for r in 0..h {
+            let row = &img.data[r * img.step as usize..];
+            for c in 0..w {
+                let b = [row[4 * c], row[4 * c + 1], row[4 * c + 2], row[4 * c + 3]];
+                d.push(if img.is_bigendian != 0 { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) });
+            }
+        }
+        Ok(DisparityFrame {
+            frame_id: m.header.frame_id.clone(),
+            width_px: img.width,
+            height_px: img.height,
+            disparity_px: Arc::new(d),
+            focal_px: f64::from(m.f),
+            baseline_m: f64::from(m.t).abs(),
+        })
+    }
+}
+
+/// Converts a ROS quaternion, normalising it; `None` for NaN, zero or (0,0,0,0)-style "unknown".
+pub fn unit_quaternion(q: &geometry_msgs::Quaternion) -> Option<UnitQuaternion<f64>> {
+    let v = [q.x, q.y, q.z, q.w];
+    if v.iter().any(|x| !x.is_finite()) {
+        return None;
+    }
+    let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if n < 1e-6 {
+        return None;
+    }
+    Some(UnitQuaternion::from_quaternion(Quaternion::new(q.w / n, q.x / n, q.y / n, q.z / n)))
+}
+
+/// An attitude sample (world_from_body rotation) for gravity levelling.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Attitude {
+    /// Rotation world_from_body (world z up).
+    pub world_from_body: UnitQuaternion<f64>,
+}
+
+impl TryFrom<&Imu> for Attitude {
+    type Error = DropReason;
+    fn try_from(m: &Imu) -> Result<Self, DropReason> {
+        // REP-145: orientation_covariance[0] = -1 means "no orientation".
+        if m.orientation_covariance[0] == -1.0 {
+            return Err(DropReason::NonFinite);
+        }
+        unit_quaternion(&m.orientation).map(|q| Attitude { world_from_body: q }).ok_or(DropReason::NonFinite)
+    }
+}
+
+impl TryFrom<&PoseStamped> for Attitude {
+    type Error = DropReason;
+    fn try_from(m: &PoseStamped) -> Result<Self, DropReason> {
+        unit_quaternion(&m.pose.orientation).map(|q| Attitude { world_from_body: q }).ok_or(DropReason::NonFinite)
+    }
+}
+
+/// An odometry sample: pose of base_link in odom and forward speed along base x.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OdomSample {
+    /// Parent frame (odom).
+    pub frame_id: String,
+    /// Child frame (base_link).
+    pub child_frame_id: String,
+    /// Pose odom_from_base.
+    pub odom_from_base: Isometry3<f64>,
+    /// Forward speed along base_link x (m/s), from the twist (child frame, REP-105).
+    pub forward_speed_mps: f64,
+}
+
+/// Converts a ROS pose to an isometry; `None` for non-finite values.
+pub fn isometry(p: &geometry_msgs::Pose) -> Option<Isometry3<f64>> {
+    let t = [p.position.x, p.position.y, p.position.z];
+    if t.iter().any(|x| !x.is_finite()) {
+        return None;
+    }
+    let q = unit_quaternion(&p.orientation)?;
+    Some(Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), q))
+}
+
+impl TryFrom<&Odometry> for OdomSample {
+    type Error = DropReason;
+    fn try_from(m: &Odometry) -> Result<Self, DropReason> {
+        let odom_from_base = isometry(&m.pose.pose).ok_or(DropReason::NonFinite)?;
+        let v = m.twist.twist.linear.x;
+        if !v.is_finite() {
+            return Err(DropReason::NonFinite);
+        }
+        Ok(OdomSample {
+            frame_id: m.header.frame_id.clone(),
+            child_frame_id: m.child_frame_id.clone(),
+            odom_from_base,
+            forward_speed_mps: v,
+        })
+    }
+}
+
+/// One transform edge `parent_from_child`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TfEdge {
+    /// Parent frame.
+    pub parent: String,
+    /// Child frame.
+    pub child: String,
+    /// Transform parent_from_child.
+    pub parent_from_child: Isometry3<f64>,
+}
+
+impl TryFrom<&geometry_msgs::TransformStamped> for TfEdge {
+    type Error = DropReason;
+    fn try_from(m: &geometry_msgs::TransformStamped) -> Result<Self, DropReason> {
+        let t = &m.transform.translation;
+        if ![t.x, t.y, t.z].iter().all(|x| x.is_finite()) {
+            return Err(DropReason::NonFinite);
+        }
+        let q = unit_quaternion(&m.transform.rotation).ok_or(DropReason::NonFinite)?;
+        Ok(TfEdge {
+            parent: m.header.frame_id.trim_start_matches('/').to_string(),
+            child: m.child_frame_id.trim_start_matches('/').to_string(),
+            parent_from_child: Isometry3::from_parts(Translation3::new(t.x, t.y, t.z), q),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use slipmap_msgs::std_msgs::Header;
+
+    #[test]
+    fn image_encodings() {
+        let mut m = Image { width: 2, height: 1, step: 6, encoding: "bgr8".into(), data: vec![1, 2, 3, 4, 5, 6], ..Default::default() };
+        let f = ImageFrame::try_from(&m).unwrap();
+        match &*f.picture {
+            Picture::Rgb(i) => assert_eq!(i.as_raw(), &vec![3, 2, 1, 6, 5, 4]),
+            Picture::Gray(_) => panic!("expected rgb"),
+        }
+        m.encoding = "16UC1".into();
+        assert_eq!(ImageFrame::try_from(&m).unwrap_err(), DropReason::BadEncoding);
+        m.encoding = "rgb8".into();
+        m.data.pop();
+        assert_eq!(ImageFrame::try_from(&m).unwrap_err(), DropReason::BadImageSize);
+        let g = Image { width: 2, height: 2, step: 3, encoding: "mono8".into(), data: vec![1, 2, 0, 3, 4, 0], ..Default::default() };
+        match &*ImageFrame::try_from(&g).unwrap().picture {
+            Picture::Gray(i) => assert_eq!(i.as_raw(), &vec![1, 2, 3, 4]),
+            Picture::Rgb(_) => panic!("expected grey"),
+        }
+    }
+
+    #[test]
+    fn nan_odometry_is_refused() {
+        let mut m = Odometry { header: Header { frame_id: "odom".into(), ..Default::default() }, ..Default::default() };
+        m.pose.pose.orientation.w = 1.0;
+        assert!(OdomSample::try_from(&m).is_ok());
+        m.twist.twist.linear.x = f64::NAN;
+        assert_eq!(OdomSample::try_from(&m).unwrap_err(), DropReason::NonFinite);
+        m.twist.twist.linear.x = 0.3;
+        m.pose.pose.position.y = f64::INFINITY;
+        assert_eq!(OdomSample::try_from(&m).unwrap_err(), DropReason::NonFinite);
+        m.pose.pose.position.y = 0.0;
+        m.pose.pose.orientation.w = 0.0;
+        assert_eq!(OdomSample::try_from(&m).unwrap_err(), DropReason::NonFinite);
+    }
+
+    #[test]
+    fn camera_info_checks() {
+        let mut c = CameraInfo { width: 640, height: 480, ..Default::default() };
+        assert_eq!(CameraModel::try_from(&c).unwrap_err(), DropReason::BadCameraInfo);
+        c.k = [400.0, 0.0, 320.0, 0.0, 400.0, 240.0, 0.0, 0.0, 1.0];
+        assert!(CameraModel::try_from(&c).is_ok());
+        c.p[3] = f64::NAN;
+        assert_eq!(CameraModel::try_from(&c).unwrap_err(), DropReason::NonFinite);
+    }
+}

@@ -1,0 +1,264 @@
+//! Data that must not be lost (DESIGN.md section 5): the append-only sample log and the model
+//! snapshots in the data directory.
+//!
+//! Layout of `data_dir`:
+//! - `samples/segment-NNNNNN.mcap`: MCAP files of `slipmap_msgs/msg/SlipSample` (CDR) on
+//!   `/slipmap/samples`. Every sample is flushed to the OS as its own chunk before `append`
+//!   returns, so a crash (even SIGKILL) loses at most the sample being written. A restart reads
+//!   every complete sample of every segment (a truncated tail is skipped) and starts a new
+//!   segment, so no file is ever rewritten.
+//! - `models/model-NNNNNN.json`: versioned model snapshots, each written to a temporary file,
+//!   synced and renamed, so a snapshot is either complete or absent.
+//!
+//! This writes MCAP with the `mcap` crate directly (a local adapter) because the log needs a
+//! flush per message and a reader that tolerates truncation.
+
+use std::collections::BTreeMap;
+use std::fs::{self, File};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use slipmap_msgs::slipmap_msgs::SlipSample;
+use slipmap_msgs::RosMessage;
+
+use crate::error::{PipelineError, Result};
+
+/// Topic of the samples inside the sample log.
+pub const SAMPLE_LOG_TOPIC: &str = "/slipmap/samples";
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> PipelineError {
+    PipelineError::Io { path: path.display().to_string(), reason: e.to_string() }
+}
+
+fn log_err(path: &Path, e: impl std::fmt::Display) -> PipelineError {
+    PipelineError::SampleLog { path: path.display().to_string(), reason: e.to_string() }
+}
+
+/// Numbered files `prefix-NNNNNN.ext` of a folder, sorted by number.
+fn numbered(dir: &Path, prefix: &str, ext: &str) -> Result<Vec<(u64, PathBuf)>> {
+    let mut out = Vec::new();
+    let rd = match fs::read_dir(dir) {
+        Ok(rd) => rd,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(out),
+        Err(e) => return Err(io_err(dir, e)),
+    };
+    for entry in rd {
+        let entry = entry.map_err(|e| io_err(dir, e))?;
+        let name = entry.file_name().to_string_lossy().to_string();
+        if let Some(num) = name.strip_prefix(prefix).and_then(|r| r.strip_suffix(ext)).and_then(|n| n.parse::<u64>().ok()) {
+            out.push((num, entry.path()));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Reads every complete SlipSample from an MCAP file, stopping quietly at a truncated tail.
+/// Returns the samples and whether the file was complete.
+pub fn read_sample_file(path: &Path) -> Result<(Vec<SlipSample>, bool)> {
+    let bytes = fs::read(path).map_err(|e| io_err(path, e))?;
+    let mut out = Vec::new();
+    if bytes.len() < 8 {
+        return Ok((out, false));
+    }
+    let stream = match mcap::MessageStream::new(&bytes) {
+        Ok(s) => s,
+        Err(e) => return Err(log_err(path, format!("not an MCAP file: {e}"))),
+    };
+    let mut complete = true;
+    for msg in stream {
+        match msg {
+            Ok(m) => {
+                if m.channel.topic != SAMPLE_LOG_TOPIC {
+                    continue;
+                }
+                match slipmap_msgs::decode_cdr::<SlipSample>(&m.data) {
+                    Ok(s) => out.push(s),
+                    Err(e) => {
+                        tracing::warn!(path = %path.display(), "skipping an undecodable sample: {e}");
+                    }
+                }
+            }
+            Err(e) => {
+                tracing::info!(path = %path.display(), "sample log ends early (truncated by a crash?): {e}; keeping {} samples", out.len());
+                complete = false;
+                break;
+            }
+        }
+    }
+    Ok((out, complete))
+}
+
+/// The append-only sample log.
+pub struct SampleLog {
+    dir: PathBuf,
+    path: PathBuf,
+    writer: Option<mcap::Writer<BufWriter<File>>>,
+    channel: u16,
+    sequence: u32,
+}
+
+impl SampleLog {
+    /// Opens the log in `data_dir/samples`, returning every complete sample already logged
+    /// (oldest first); new samples go to a new segment.
+    pub fn open(data_dir: &Path) -> Result<(Self, Vec<SlipSample>)> {
+        let dir = data_dir.join("samples");
+        fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
+        let mut samples = Vec::new();
+        let segs = numbered(&dir, "segment-", ".mcap")?;
+        for (_, p) in &segs {
+            let (s, _) = read_sample_file(p)?;
+            samples.extend(s);
+        }
+        let next = segs.last().map(|(n, _)| n + 1).unwrap_or(0);
+        let path = dir.join(format!("segment-{next:06}.mcap"));
+        let file = File::create(&path).map_err(|e| io_err(&path, e))?;
+        let mut writer = mcap::WriteOptions::new()
+            .compression(None)
+            .profile("ros2")
+            .use_chunks(false)
+            .create(BufWriter::new(file))
+            .map_err(|e| log_err(&path, e))?;
+        let schema = writer
+            .add_schema(SlipSample::TYPE_NAME, "ros2msg", SlipSample::SCHEMA_TEXT.as_bytes())
+            .map_err(|e| log_err(&path, e))?;
+        let mut meta = BTreeMap::new();
+        meta.insert("offered_qos_profiles".to_string(), String::new());
+        let channel = writer.add_channel(schema, SAMPLE_LOG_TOPIC, "cdr", &meta).map_err(|e| log_err(&path, e))?;
+        writer.flush().map_err(|e| log_err(&path, e))?;
+        Ok((Self { dir, path, writer: Some(writer), channel, sequence: 0 }, samples))
+    }
+
+    /// Folder of the log segments.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Appends one sample and flushes it to the OS before returning.
+    pub fn append(&mut self, sample: &SlipSample) -> Result<()> {
+        let path = self.path.clone();
+        let w = self.writer.as_mut().ok_or_else(|| log_err(&path, "log is closed"))?;
+        let data = slipmap_msgs::encode_cdr(sample).map_err(|e| log_err(&path, e))?;
+        let t = sample.header.stamp.to_nanos().max(0) as u64;
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader { channel_id: self.channel, sequence: self.sequence, log_time: t, publish_time: t },
+            &data,
+        )
+        .map_err(|e| log_err(&path, e))?;
+        self.sequence = self.sequence.wrapping_add(1);
+        w.flush().map_err(|e| log_err(&path, e))?;
+        Ok(())
+    }
+
+    /// Finishes the current segment (writes its summary); later appends are refused.
+    pub fn close(&mut self) -> Result<()> {
+        if let Some(mut w) = self.writer.take() {
+            w.finish().map_err(|e| log_err(&self.path, e))?;
+            let mut inner = w.into_inner();
+            inner.flush().map_err(|e| io_err(&self.path, e))?;
+        }
+        Ok(())
+    }
+
+    /// Deletes every segment (the `~/reset` service) and starts a fresh one.
+    pub fn clear(&mut self) -> Result<()> {
+        self.close()?;
+        for (_, p) in numbered(&self.dir, "segment-", ".mcap")? {
+            fs::remove_file(&p).map_err(|e| io_err(&p, e))?;
+        }
+        let data_dir = self.dir.parent().map(Path::to_path_buf).unwrap_or_else(|| self.dir.clone());
+        let (fresh, _) = SampleLog::open(&data_dir)?;
+        *self = fresh;
+        Ok(())
+    }
+}
+
+impl Drop for SampleLog {
+    fn drop(&mut self) {
+        if let Err(e) = self.close() {
+            tracing::warn!("closing the sample log: {e}");
+        }
+    }
+}
+
+/// Writes `text` to `path` atomically: temporary file in the same folder, fsync, rename.
+pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
+    let dir = path.parent().ok_or_else(|| io_err(path, "no parent folder"))?;
+    fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    let tmp = path.with_extension("json.tmp");
+    {
+        let mut f = File::create(&tmp).map_err(|e| io_err(&tmp, e))?;
+        f.write_all(text.as_bytes()).map_err(|e| io_err(&tmp, e))?;
+        f.sync_all().map_err(|e| io_err(&tmp, e))?;
+    }
+    fs::rename(&tmp, path).map_err(|e| io_err(path, e))?;
+    Ok(())
+}
+
+/// Writes model snapshot `version` (JSON text) as `data_dir/models/model-NNNNNN.json`.
+pub fn write_model_snapshot(data_dir: &Path, version: u32, json: &str) -> Result<PathBuf> {
+    let path = data_dir.join("models").join(format!("model-{version:06}.json"));
+    write_atomic(&path, json)?;
+    Ok(path)
+}
+
+/// The newest model snapshot (version, path, text), if any.
+pub fn latest_model_snapshot(data_dir: &Path) -> Result<Option<(u32, PathBuf, String)>> {
+    let files = numbered(&data_dir.join("models"), "model-", ".json")?;
+    match files.last() {
+        None => Ok(None),
+        Some((n, p)) => {
+            let text = fs::read_to_string(p).map_err(|e| io_err(p, e))?;
+            Ok(Some(((*n).min(u64::from(u32::MAX)) as u32, p.clone(), text)))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(i: u64) -> SlipSample {
+        let mut s = SlipSample { sample_id: i, slip_pct: i as f64, features: vec![0.3, 0.4], ..Default::default() };
+        s.header.stamp = slipmap_msgs::builtin_interfaces::Time::from_nanos(i as i64 * 1_000_000_000);
+        s
+    }
+
+    #[test]
+    fn log_survives_restarts_and_truncation() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let (mut log, old) = SampleLog::open(dir.path()).unwrap();
+            assert!(old.is_empty());
+            for i in 0..5 {
+                log.append(&sample(i)).unwrap();
+            }
+            // simulate a crash: no close, no drop
+            std::mem::forget(log);
+        }
+        let (mut log, old) = SampleLog::open(dir.path()).unwrap();
+        assert_eq!(old.iter().map(|s| s.sample_id).collect::<Vec<_>>(), vec![0, 1, 2, 3, 4]);
+        log.append(&sample(5)).unwrap();
+        drop(log);
+        // truncate the first segment in the middle of its last record
+        let seg0 = dir.path().join("samples/segment-000000.mcap");
+        let len = fs::metadata(&seg0).unwrap().len();
+        let f = fs::OpenOptions::new().write(true).open(&seg0).unwrap();
+        f.set_len(len - 7).unwrap();
+        let (_log, old) = SampleLog::open(dir.path()).unwrap();
+        let ids: Vec<u64> = old.iter().map(|s| s.sample_id).collect();
+        assert_eq!(ids, vec![0, 1, 2, 3, 5], "only the record cut in half is lost");
+    }
+
+    #[test]
+    fn model_snapshots_are_atomic_and_latest_wins() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(latest_model_snapshot(dir.path()).unwrap().is_none());
+        write_model_snapshot(dir.path(), 1, "{\"a\":1}").unwrap();
+        write_model_snapshot(dir.path(), 12, "{\"a\":12}").unwrap();
+        fs::write(dir.path().join("models/model-000013.json.tmp"), "{\"half").unwrap();
+        let (v, _, text) = latest_model_snapshot(dir.path()).unwrap().unwrap();
+        assert_eq!(v, 12);
+        assert_eq!(text, "{\"a\":12}");
+    }
+}

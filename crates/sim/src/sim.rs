@@ -1,0 +1,915 @@
+//! The streaming simulator: advances the world at the physics rate and yields ROS messages in
+//! stamp order (ties in a fixed topic order), deterministically for a seed.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use slipmap_msgs::builtin_interfaces::Time;
+use slipmap_msgs::geometry_msgs::{
+    Point, Pose, PoseWithCovariance, Quaternion, Transform, TransformStamped, Twist,
+    TwistWithCovariance, Vector3 as RosVector3,
+};
+use slipmap_msgs::grid_map_msgs::{GridMap, GridMapInfo};
+use slipmap_msgs::nav_msgs::Odometry;
+use slipmap_msgs::rosgraph_msgs::Clock;
+use slipmap_msgs::sensor_msgs::{CameraInfo, Image, Imu};
+use slipmap_msgs::slipmap_msgs::{SlipSample, TerrainCurve, TerrainCurves};
+use slipmap_msgs::std_msgs::{Float32MultiArray, Header, MultiArrayDimension, MultiArrayLayout};
+use slipmap_msgs::tf2_msgs::TFMessage;
+use slipmap_msgs::RosMessage;
+
+use crate::config::{Encoding, SensorsConfig};
+use crate::error::{invalid, Result, SimError};
+use crate::render::{Intrinsics, Renderer};
+use crate::rover::{Rover, RoverState};
+use crate::terrain::mix64;
+use crate::topics;
+use crate::world::{World, CELL_M};
+
+/// Standard gravity (m/s^2).
+pub const GRAVITY_MPS2: f64 = 9.80665;
+
+/// Run parameters: duration and the sensor models (from the world yaml, possibly overridden).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimParams {
+    /// Simulated duration (s).
+    pub duration_s: f64,
+    /// Sensor models and rates.
+    pub sensors: SensorsConfig,
+}
+
+impl SimParams {
+    /// The world's sensors for a run of `duration_s` seconds.
+    pub fn from_world(world: &World, duration_s: f64) -> Self {
+        Self {
+            duration_s,
+            sensors: world.config.sensors.clone(),
+        }
+    }
+
+    /// Checks the duration and the sensors.
+    pub fn check(&self) -> Result<()> {
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 86_400.0) {
+            return Err(invalid("duration_s", self.duration_s, "in (0, 86400] s"));
+        }
+        self.sensors.check()
+    }
+}
+
+/// One message of the simulation, typed.
+#[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)]
+pub enum Payload {
+    /// rosgraph_msgs/Clock.
+    Clock(Clock),
+    /// tf2_msgs/TFMessage.
+    Tf(TFMessage),
+    /// sensor_msgs/Imu.
+    Imu(Imu),
+    /// nav_msgs/Odometry.
+    Odometry(Odometry),
+    /// sensor_msgs/CameraInfo.
+    CameraInfo(CameraInfo),
+    /// sensor_msgs/Image.
+    Image(Image),
+    /// slipmap_msgs/TerrainCurves.
+    TerrainCurves(TerrainCurves),
+    /// grid_map_msgs/GridMap.
+    GridMap(GridMap),
+    /// slipmap_msgs/SlipSample.
+    SlipSample(SlipSample),
+    /// std_msgs/Float32MultiArray.
+    Float32MultiArray(Float32MultiArray),
+}
+
+macro_rules! payload_dispatch {
+    ($self:expr, $m:ident => $e:expr) => {
+        match $self {
+            Payload::Clock($m) => $e,
+            Payload::Tf($m) => $e,
+            Payload::Imu($m) => $e,
+            Payload::Odometry($m) => $e,
+            Payload::CameraInfo($m) => $e,
+            Payload::Image($m) => $e,
+            Payload::TerrainCurves($m) => $e,
+            Payload::GridMap($m) => $e,
+            Payload::SlipSample($m) => $e,
+            Payload::Float32MultiArray($m) => $e,
+        }
+    };
+}
+
+fn type_name_of<T: RosMessage>(_: &T) -> &'static str {
+    T::TYPE_NAME
+}
+fn schema_of<T: RosMessage>(_: &T) -> &'static str {
+    T::SCHEMA_TEXT
+}
+
+impl Payload {
+    /// ROS 2 type name, e.g. `sensor_msgs/msg/Image`.
+    pub fn type_name(&self) -> &'static str {
+        payload_dispatch!(self, m => type_name_of(m))
+    }
+    /// Full ros2msg schema text of the type.
+    pub fn schema_text(&self) -> &'static str {
+        payload_dispatch!(self, m => schema_of(m))
+    }
+    /// CDR bytes with the 4-byte encapsulation header (what MCAP and DDS carry).
+    pub fn encode_cdr(&self) -> std::result::Result<Vec<u8>, slipmap_msgs::MsgError> {
+        payload_dispatch!(self, m => slipmap_msgs::encode_cdr(m))
+    }
+}
+
+/// One message with its topic and stamp (ns, the header stamp and the bag log time).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimMessage {
+    /// Topic name (see [`crate::topics`]).
+    pub topic: &'static str,
+    /// Stamp (ns).
+    pub stamp_ns: u64,
+    /// True for latched topics (transient-local QoS): /tf_static and the once-only truth.
+    pub latched: bool,
+    /// The message.
+    pub payload: Payload,
+}
+
+/// A topic the simulator writes: name, type and QoS durability.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChannelInfo {
+    /// Topic name.
+    pub topic: &'static str,
+    /// ROS 2 type name.
+    pub type_name: &'static str,
+    /// ros2msg schema text.
+    pub schema_text: &'static str,
+    /// Transient local (latched) rather than volatile.
+    pub latched: bool,
+    /// Offered with the sensor-data QoS (best effort) rather than reliable.
+    pub sensor_data: bool,
+    /// Messages per second (0 for once-only topics).
+    pub rate_hz: f64,
+}
+
+fn time(stamp_ns: u64) -> Time {
+    Time::from_nanos(stamp_ns as i64)
+}
+
+fn header(stamp_ns: u64, frame: &str) -> Header {
+    Header {
+        stamp: time(stamp_ns),
+        frame_id: frame.to_string(),
+    }
+}
+
+fn ros_quat(q: &UnitQuaternion<f64>) -> Quaternion {
+    Quaternion {
+        x: q.i,
+        y: q.j,
+        z: q.k,
+        w: q.w,
+    }
+}
+
+fn ros_vec(v: &Vector3<f64>) -> RosVector3 {
+    RosVector3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
+}
+
+fn ros_pose(iso: &Isometry3<f64>) -> Pose {
+    let t = iso.translation.vector;
+    Pose {
+        position: Point {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+        },
+        orientation: ros_quat(&iso.rotation),
+    }
+}
+
+fn ros_transform(stamp_ns: u64, parent: &str, child: &str, iso: &Isometry3<f64>) -> TransformStamped {
+    TransformStamped {
+        header: header(stamp_ns, parent),
+        child_frame_id: child.to_string(),
+        transform: Transform {
+            translation: ros_vec(&iso.translation.vector),
+            rotation: ros_quat(&iso.rotation),
+        },
+    }
+}
+
+fn diag6(p: [f64; 6]) -> [f64; 36] {
+    let mut c = [0.0; 36];
+    for (k, v) in p.iter().enumerate() {
+        c[k * 7] = *v;
+    }
+    c
+}
+
+fn diag3(p: [f64; 3]) -> [f64; 9] {
+    let mut c = [0.0; 9];
+    for (k, v) in p.iter().enumerate() {
+        c[k * 4] = *v;
+    }
+    c
+}
+
+fn odometry(
+    stamp_ns: u64,
+    pose: &Isometry3<f64>,
+    lin: &Vector3<f64>,
+    ang: &Vector3<f64>,
+    pose_var: [f64; 6],
+    twist_var: [f64; 6],
+) -> Odometry {
+    Odometry {
+        header: header(stamp_ns, topics::ODOM_FRAME),
+        child_frame_id: topics::BASE_FRAME.to_string(),
+        pose: PoseWithCovariance {
+            pose: ros_pose(pose),
+            covariance: diag6(pose_var),
+        },
+        twist: TwistWithCovariance {
+            twist: Twist {
+                linear: ros_vec(lin),
+                angular: ros_vec(ang),
+            },
+            covariance: diag6(twist_var),
+        },
+    }
+}
+
+fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+    StandardNormal.sample(rng)
+}
+
+fn gauss3(rng: &mut ChaCha8Rng, s: f64) -> Vector3<f64> {
+    Vector3::new(gauss(rng) * s, gauss(rng) * s, gauss(rng) * s)
+}
+
+/// Per-cell accumulator of the true traversal (for /sim/truth/samples).
+#[derive(Debug, Clone)]
+struct CellTrace {
+    ix: i32,
+    iy: i32,
+    start_ns: u64,
+    n: u32,
+    slip_sum: f64,
+    slip_sq: f64,
+    curve_sum: f64,
+    slope_sum: f64,
+    lateral_sum: f64,
+    votes: Vec<u32>,
+}
+
+impl CellTrace {
+    fn new(ix: i32, iy: i32, start_ns: u64, n_classes: usize) -> Self {
+        Self {
+            ix,
+            iy,
+            start_ns,
+            n: 0,
+            slip_sum: 0.0,
+            slip_sq: 0.0,
+            curve_sum: 0.0,
+            slope_sum: 0.0,
+            lateral_sum: 0.0,
+            votes: vec![0; n_classes],
+        }
+    }
+    fn add(&mut self, s: &RoverState) {
+        self.n += 1;
+        self.slip_sum += s.slip_pct;
+        self.slip_sq += s.slip_pct * s.slip_pct;
+        self.curve_sum += s.slip_curve_pct;
+        self.slope_sum += s.slope_deg;
+        self.lateral_sum += s.lateral_slope_deg;
+        if let Some(v) = self.votes.get_mut(s.class_id) {
+            *v += 1;
+        }
+    }
+}
+
+/// The simulator: world, rover, sensor models; yields messages in stamp order.
+pub struct Simulator {
+    world: Arc<World>,
+    params: SimParams,
+    renderer: Option<Renderer>,
+    intr: Intrinsics,
+    base_from_left: Isometry3<f64>,
+    base_from_right: Isometry3<f64>,
+    rover: Rover,
+    rng_rover: ChaCha8Rng,
+    rng_imu: ChaCha8Rng,
+    rng_wheel: ChaCha8Rng,
+    rng_vo: ChaCha8Rng,
+    image_seed: u64,
+    tick: u64,
+    n_ticks: u64,
+    dt_ns: u64,
+    queue: VecDeque<SimMessage>,
+    gyro_bias: Vector3<f64>,
+    accel_bias: Vector3<f64>,
+    imu_yaw_err: f64,
+    wheel_pose: (f64, f64, f64),
+    vo_pose: Isometry3<f64>,
+    vo_prev_true: Isometry3<f64>,
+    vo_scale: f64,
+    frame: u64,
+    cell: Option<CellTrace>,
+    sample_id: u64,
+}
+
+impl Simulator {
+    /// Builds a simulator for a world; all randomness comes from `seed`.
+    pub fn new(world: Arc<World>, params: SimParams, seed: u64) -> Result<Self> {
+        params.check()?;
+        let s = &params.sensors;
+        let dt_ns = 1_000_000_000 / s.physics_rate_hz as u64;
+        let n_ticks = (params.duration_s * s.physics_rate_hz as f64).round() as u64;
+        if n_ticks == 0 {
+            return Err(invalid("duration_s", params.duration_s, "at least one physics tick"));
+        }
+        let cam = &s.camera;
+        let intr = Intrinsics::from_config(cam);
+        let pitch = cam.pitch_down_deg.to_radians();
+        // Optical (x right, y down, z forward) -> body (x forward, y left, z up), then pitch down.
+        let r_opt = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+            0.0, 0.0, 1.0, //
+            -1.0, 0.0, 0.0, //
+            0.0, -1.0, 0.0,
+        ));
+        let r_pitch = Rotation3::from_axis_angle(&Vector3::y_axis(), pitch);
+        let m = cam.mount_xyz_m;
+        let base_from_left = Isometry3::from_parts(
+            Translation3::new(m[0], m[1], m[2]),
+            UnitQuaternion::from_rotation_matrix(&(r_pitch * r_opt)),
+        );
+        let base_from_right =
+            base_from_left * Isometry3::translation(cam.baseline_m, 0.0, 0.0);
+        let renderer = if cam.enabled {
+            Some(Renderer::new(&world, cam))
+        } else {
+            None
+        };
+        let mut rng_imu = ChaCha8Rng::seed_from_u64(mix64(seed ^ 0x1111));
+        let gyro_bias = gauss3(&mut rng_imu, s.imu.gyro_bias_rps);
+        let accel_bias = gauss3(&mut rng_imu, s.imu.accel_bias_mps2);
+        let mut rng_vo = ChaCha8Rng::seed_from_u64(mix64(seed ^ 0x3333));
+        let vo_scale = 1.0 + gauss(&mut rng_vo) * s.vo.scale_bias_frac;
+        let rover = Rover::new(&world, s.start_stamp_ns);
+        let st = rover.state().clone();
+        let yaw = st.yaw_rad;
+        Ok(Self {
+            rng_rover: ChaCha8Rng::seed_from_u64(mix64(seed ^ 0x0000)),
+            rng_imu,
+            rng_wheel: ChaCha8Rng::seed_from_u64(mix64(seed ^ 0x2222)),
+            rng_vo,
+            image_seed: mix64(seed ^ 0x4444),
+            tick: 0,
+            n_ticks,
+            dt_ns,
+            queue: VecDeque::new(),
+            gyro_bias,
+            accel_bias,
+            imu_yaw_err: 0.0,
+            wheel_pose: (
+                st.odom_from_base.translation.vector.x,
+                st.odom_from_base.translation.vector.y,
+                yaw,
+            ),
+            vo_pose: st.odom_from_base,
+            vo_prev_true: st.odom_from_base,
+            vo_scale,
+            frame: 0,
+            cell: None,
+            sample_id: 0,
+            rover,
+            world,
+            params,
+            renderer,
+            intr,
+            base_from_left,
+            base_from_right,
+        })
+    }
+
+    /// The world being simulated.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The run parameters.
+    pub fn params(&self) -> &SimParams {
+        &self.params
+    }
+
+    /// Total physics ticks of the run.
+    pub fn n_ticks(&self) -> u64 {
+        self.n_ticks
+    }
+
+    /// Physics ticks processed so far.
+    pub fn ticks_done(&self) -> u64 {
+        self.tick
+    }
+
+    /// The rover's current true state.
+    pub fn rover_state(&self) -> &RoverState {
+        self.rover.state()
+    }
+
+    /// Left camera pose in base_link.
+    pub fn base_from_left_optical(&self) -> Isometry3<f64> {
+        self.base_from_left
+    }
+
+    /// Left camera intrinsics.
+    pub fn intrinsics(&self) -> Intrinsics {
+        self.intr
+    }
+
+    /// Every topic this run writes, with type, schema, durability and rate, sorted by topic.
+    pub fn channels(&self) -> Vec<ChannelInfo> {
+        let s = &self.params.sensors;
+        let mut v = vec![
+            chan::<Clock>(topics::CLOCK, false, s.clock_rate_hz as f64),
+            chan::<TFMessage>(topics::TF_STATIC, true, 0.0),
+            chan::<TFMessage>(topics::TF, false, s.vo.rate_hz as f64),
+            chan::<Imu>(topics::IMU, false, s.imu.rate_hz as f64),
+            chan::<Odometry>(topics::WHEEL_ODOM, false, s.wheel_odom.rate_hz as f64),
+            chan::<Odometry>(topics::VO_ODOM, false, s.vo.rate_hz as f64),
+            chan::<Odometry>(topics::TRUTH_POSE, false, s.truth_rate_hz as f64),
+            chan::<Float32MultiArray>(topics::TRUTH_SLIP, false, s.truth_rate_hz as f64),
+            chan::<SlipSample>(topics::TRUTH_SAMPLES, false, 0.0),
+            chan::<TerrainCurves>(topics::TRUTH_CURVES, true, 0.0),
+            chan::<GridMap>(topics::TRUTH_GRID, true, 0.0),
+        ];
+        if s.camera.enabled {
+            let r = s.camera.rate_hz as f64;
+            v.push(chan::<CameraInfo>(topics::LEFT_INFO, false, r));
+            v.push(chan::<CameraInfo>(topics::RIGHT_INFO, false, r));
+            v.push(chan::<Image>(topics::LEFT_IMAGE, false, r));
+            v.push(chan::<Image>(topics::RIGHT_IMAGE, false, r));
+        }
+        v.sort_by(|a, b| a.topic.cmp(b.topic));
+        v
+    }
+
+    /// The next message in stamp order, or None when the run is over.
+    pub fn next_message(&mut self) -> Option<SimMessage> {
+        while self.queue.is_empty() {
+            if self.tick >= self.n_ticks {
+                return self.flush_cell();
+            }
+            self.run_tick();
+        }
+        self.queue.pop_front()
+    }
+
+    fn push(&mut self, topic: &'static str, stamp_ns: u64, latched: bool, payload: Payload) {
+        self.queue.push_back(SimMessage {
+            topic,
+            stamp_ns,
+            latched,
+            payload,
+        });
+    }
+
+    fn every(&self, rate_hz: u32) -> bool {
+        let k = (self.params.sensors.physics_rate_hz / rate_hz.max(1)) as u64;
+        self.tick % k.max(1) == 0
+    }
+
+    fn run_tick(&mut self) {
+        let s = self.params.sensors.clone();
+        let dt_s = self.dt_ns as f64 * 1e-9;
+        let stamp = s.start_stamp_ns + self.tick * self.dt_ns;
+        if self.tick > 0 {
+            self.rover.step(&self.world, dt_s, stamp, &mut self.rng_rover);
+        }
+        let st = self.rover.state().clone();
+        if self.every(s.clock_rate_hz) {
+            self.push(
+                topics::CLOCK,
+                stamp,
+                false,
+                Payload::Clock(Clock { clock: time(stamp) }),
+            );
+        }
+        if self.tick == 0 {
+            self.emit_static(stamp);
+        }
+        self.trace_cell(&st);
+        if self.every(s.imu.rate_hz) {
+            let imu = self.imu(&st, &s, (s.physics_rate_hz / s.imu.rate_hz) as f64 * dt_s);
+            self.push(topics::IMU, stamp, false, Payload::Imu(imu));
+        }
+        if self.every(s.wheel_odom.rate_hz) {
+            let period = (s.physics_rate_hz / s.wheel_odom.rate_hz) as f64 * dt_s;
+            let odo = self.wheel_odom(&st, &s, period);
+            self.push(topics::WHEEL_ODOM, stamp, false, Payload::Odometry(odo));
+        }
+        if self.every(s.vo.rate_hz) {
+            let period = (s.physics_rate_hz / s.vo.rate_hz) as f64 * dt_s;
+            let (odo, tf) = self.visual_odom(&st, &s, period);
+            self.push(topics::VO_ODOM, stamp, false, Payload::Odometry(odo));
+            self.push(topics::TF, stamp, false, Payload::Tf(tf));
+        }
+        if self.every(s.truth_rate_hz) {
+            let truth = odometry(
+                stamp,
+                &st.odom_from_base,
+                &st.velocity_in_base_mps,
+                &st.angular_velocity_in_base_rps,
+                [0.0; 6],
+                [0.0; 6],
+            );
+            self.push(topics::TRUTH_POSE, stamp, false, Payload::Odometry(truth));
+            let v_act = st.command.speed_mps * (1.0 - st.slip_pct / 100.0);
+            let values = [
+                st.slip_pct,
+                st.slip_curve_pct,
+                st.slope_deg,
+                st.lateral_slope_deg,
+                st.class_id as f64,
+                st.command.speed_mps,
+                v_act,
+                if st.outlier { 1.0 } else { 0.0 },
+            ];
+            let msg = Float32MultiArray {
+                layout: MultiArrayLayout {
+                    dim: vec![MultiArrayDimension {
+                        label: topics::TRUTH_SLIP_LABELS.join(","),
+                        size: values.len() as u32,
+                        stride: values.len() as u32,
+                    }],
+                    data_offset: 0,
+                },
+                data: values.iter().map(|v| *v as f32).collect(),
+            };
+            self.push(topics::TRUTH_SLIP, stamp, false, Payload::Float32MultiArray(msg));
+        }
+        if s.camera.enabled && self.every(s.camera.rate_hz) {
+            self.emit_stereo(&st, &s, stamp);
+        }
+        self.tick += 1;
+    }
+
+    fn emit_static(&mut self, stamp: u64) {
+        let tf = TFMessage {
+            transforms: vec![
+                ros_transform(stamp, topics::BASE_FRAME, topics::LEFT_OPTICAL_FRAME, &self.base_from_left),
+                ros_transform(stamp, topics::BASE_FRAME, topics::RIGHT_OPTICAL_FRAME, &self.base_from_right),
+            ],
+        };
+        self.push(topics::TF_STATIC, stamp, true, Payload::Tf(tf));
+        let curves = TerrainCurves {
+            header: header(stamp, topics::ODOM_FRAME),
+            curves: self
+                .world
+                .terrains
+                .iter()
+                .enumerate()
+                .map(|(k, t)| {
+                    let slopes: Vec<f64> = (0..=80).map(|i| -10.0 + 0.5 * i as f64).collect();
+                    TerrainCurve {
+                        terrain: t.name.clone(),
+                        class_id: k as u8,
+                        slip_pct: slopes.iter().map(|s| t.slip.slip_pct_at(*s)).collect(),
+                        slope_deg: slopes,
+                    }
+                })
+                .collect(),
+        };
+        self.push(topics::TRUTH_CURVES, stamp, true, Payload::TerrainCurves(curves));
+        let grid = self.truth_grid_msg(stamp);
+        self.push(topics::TRUTH_GRID, stamp, true, Payload::GridMap(grid));
+    }
+
+    fn truth_grid_msg(&self, stamp: u64) -> GridMap {
+        let g = self.world.truth_grid();
+        let (nx, ny) = (g.nx, g.ny);
+        // grid_map convention: index (r, c) = (0, 0) at the +x,+y corner; r runs along -x,
+        // c along -y; data column-major: data[c * rows + r].
+        let rows = nx;
+        let cols = ny;
+        let layer = |f: &dyn Fn(usize) -> f32| -> Float32MultiArray {
+            let mut data = Vec::with_capacity(rows * cols);
+            for c in 0..cols {
+                for r in 0..rows {
+                    let i = nx - 1 - r;
+                    let j = ny - 1 - c;
+                    data.push(f(j * nx + i));
+                }
+            }
+            Float32MultiArray {
+                layout: MultiArrayLayout {
+                    dim: vec![
+                        MultiArrayDimension {
+                            label: "column_index".into(),
+                            size: cols as u32,
+                            stride: (rows * cols) as u32,
+                        },
+                        MultiArrayDimension {
+                            label: "row_index".into(),
+                            size: rows as u32,
+                            stride: rows as u32,
+                        },
+                    ],
+                    data_offset: 0,
+                },
+                data,
+            }
+        };
+        let layers = vec![
+            "terrain_class".to_string(),
+            "elevation_m".to_string(),
+            "slope_deg".to_string(),
+            "dzdx".to_string(),
+            "dzdy".to_string(),
+        ];
+        let data = vec![
+            layer(&|n| g.class_id[n] as f32),
+            layer(&|n| g.elevation_m[n]),
+            layer(&|n| g.slope_deg[n]),
+            layer(&|n| g.dzdx[n]),
+            layer(&|n| g.dzdy[n]),
+        ];
+        let x0 = g.ix0 as f64 * CELL_M;
+        let y0 = g.iy0 as f64 * CELL_M;
+        let length_x = nx as f64 * CELL_M;
+        let length_y = ny as f64 * CELL_M;
+        GridMap {
+            header: header(stamp, topics::ODOM_FRAME),
+            info: GridMapInfo {
+                resolution: CELL_M,
+                length_x,
+                length_y,
+                pose: Pose {
+                    position: Point {
+                        x: x0 + 0.5 * length_x,
+                        y: y0 + 0.5 * length_y,
+                        z: 0.0,
+                    },
+                    orientation: Quaternion {
+                        x: 0.0,
+                        y: 0.0,
+                        z: 0.0,
+                        w: 1.0,
+                    },
+                },
+            },
+            layers,
+            basic_layers: vec!["terrain_class".to_string()],
+            data,
+            outer_start_index: 0,
+            inner_start_index: 0,
+        }
+    }
+
+    fn trace_cell(&mut self, st: &RoverState) {
+        let p = st.odom_from_base.translation.vector;
+        let ix = (p.x / CELL_M).floor() as i32;
+        let iy = (p.y / CELL_M).floor() as i32;
+        let n_classes = self.world.terrains.len();
+        let same = matches!(&self.cell, Some(c) if c.ix == ix && c.iy == iy);
+        if !same {
+            if let Some(done) = self.cell.take() {
+                let msg = self.cell_sample(&done, st.stamp_ns);
+                self.push(topics::TRUTH_SAMPLES, st.stamp_ns, false, msg);
+            }
+            self.cell = Some(CellTrace::new(ix, iy, st.stamp_ns, n_classes));
+        }
+        if let Some(c) = self.cell.as_mut() {
+            c.add(st);
+        }
+    }
+
+    fn flush_cell(&mut self) -> Option<SimMessage> {
+        let done = self.cell.take()?;
+        let stamp = self.rover.state().stamp_ns;
+        let payload = self.cell_sample(&done, stamp);
+        Some(SimMessage {
+            topic: topics::TRUTH_SAMPLES,
+            stamp_ns: stamp,
+            latched: false,
+            payload,
+        })
+    }
+
+    fn cell_sample(&mut self, c: &CellTrace, end_ns: u64) -> Payload {
+        let n = c.n.max(1) as f64;
+        let mean = c.slip_sum / n;
+        let var = (c.slip_sq / n - mean * mean).max(0.0);
+        let mut best = 0;
+        for (k, v) in c.votes.iter().enumerate() {
+            if *v > c.votes[best] {
+                best = k;
+            }
+        }
+        let id = self.sample_id;
+        self.sample_id += 1;
+        Payload::SlipSample(SlipSample {
+            header: header(end_ns, topics::ODOM_FRAME),
+            sample_id: id,
+            cell_ix: c.ix,
+            cell_iy: c.iy,
+            cell_x_m: (c.ix as f64 + 0.5) * CELL_M,
+            cell_y_m: (c.iy as f64 + 0.5) * CELL_M,
+            cell_m: CELL_M,
+            feature_kind: "truth:class_id,slip_curve_pct".into(),
+            features: vec![best as f64, c.curve_sum / n],
+            slope_deg: c.slope_sum / n,
+            lateral_slope_deg: c.lateral_sum / n,
+            slip_pct: mean,
+            slip_std_pct: var.sqrt(),
+            n_slip_measurements: c.n,
+            observed_stamp: time(c.start_ns),
+            patch_range_m: 0.0,
+            traverse_start_stamp: time(c.start_ns),
+            traverse_end_stamp: time(end_ns),
+        })
+    }
+
+    fn imu(&mut self, st: &RoverState, s: &SensorsConfig, period_s: f64) -> Imu {
+        let c = &s.imu;
+        let rng = &mut self.rng_imu;
+        self.imu_yaw_err += gauss(rng) * c.yaw_drift_deg_per_sqrt_s.to_radians() * period_s.sqrt();
+        let tilt = c.tilt_noise_deg.to_radians();
+        let noise_rot = UnitQuaternion::from_euler_angles(gauss(rng) * tilt, gauss(rng) * tilt, 0.0);
+        let q = UnitQuaternion::from_euler_angles(0.0, 0.0, self.imu_yaw_err)
+            * st.odom_from_base.rotation
+            * noise_rot;
+        let gyro = st.angular_velocity_in_base_rps + self.gyro_bias + gauss3(rng, c.gyro_noise_rps);
+        let specific = st.acceleration_in_odom_mps2 + Vector3::new(0.0, 0.0, GRAVITY_MPS2);
+        let acc = st.odom_from_base.rotation.inverse() * specific
+            + self.accel_bias
+            + gauss3(rng, c.accel_noise_mps2);
+        let yaw_sd = (c.yaw_drift_deg_per_sqrt_s.to_radians() * (self.tick as f64 / s.physics_rate_hz as f64).sqrt())
+            .max(tilt);
+        Imu {
+            header: header(st.stamp_ns, topics::BASE_FRAME),
+            orientation: ros_quat(&q),
+            orientation_covariance: diag3([tilt * tilt, tilt * tilt, yaw_sd * yaw_sd]),
+            angular_velocity: ros_vec(&gyro),
+            angular_velocity_covariance: diag3([c.gyro_noise_rps.powi(2); 3]),
+            linear_acceleration: ros_vec(&acc),
+            linear_acceleration_covariance: diag3([c.accel_noise_mps2.powi(2); 3]),
+        }
+    }
+
+    fn wheel_odom(&mut self, st: &RoverState, s: &SensorsConfig, period_s: f64) -> Odometry {
+        let r = &self.world.config.rover;
+        let (wl, wr) = st.command.wheel_speeds_rps(r);
+        let n = s.wheel_odom.wheel_noise_rps;
+        let wl = wl + gauss(&mut self.rng_wheel) * n;
+        let wr = wr + gauss(&mut self.rng_wheel) * n;
+        let v = 0.5 * r.wheel_radius_m * (wl + wr);
+        let w = r.wheel_radius_m * (wr - wl) / r.track_width_m;
+        let (x, y, yaw) = self.wheel_pose;
+        let (x, y, yaw) = if self.tick == 0 {
+            (x, y, yaw)
+        } else {
+            let mid = yaw + 0.5 * w * period_s;
+            (x + v * mid.cos() * period_s, y + v * mid.sin() * period_s, yaw + w * period_s)
+        };
+        self.wheel_pose = (x, y, yaw);
+        let pose = Isometry3::from_parts(
+            Translation3::new(x, y, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+        );
+        let sv = (r.wheel_radius_m * n).powi(2) * 0.5;
+        let sw = (2.0 * r.wheel_radius_m * n / r.track_width_m).powi(2) * 0.5;
+        let d = st.odometer_m.max(0.01);
+        odometry(
+            st.stamp_ns,
+            &pose,
+            &Vector3::new(v, 0.0, 0.0),
+            &Vector3::new(0.0, 0.0, w),
+            [0.01 * d, 0.01 * d, 1e6, 1e6, 1e6, 0.001 * d],
+            [sv, 1e-6, 1e6, 1e6, 1e6, sw],
+        )
+    }
+
+    fn visual_odom(&mut self, st: &RoverState, s: &SensorsConfig, period_s: f64) -> (Odometry, TFMessage) {
+        let c = &s.vo;
+        let rel_true = self.vo_prev_true.inverse() * st.odom_from_base;
+        self.vo_prev_true = st.odom_from_base;
+        let t = rel_true.translation.vector;
+        let dist = t.norm();
+        let rng = &mut self.rng_vo;
+        let sd = c.translation_noise_frac * dist + c.translation_noise_m;
+        let t_noisy = t * self.vo_scale + gauss3(rng, sd);
+        let rot_noise = UnitQuaternion::from_scaled_axis(gauss3(rng, c.rotation_noise_deg.to_radians()));
+        let rel = Isometry3::from_parts(Translation3::from(t_noisy), rel_true.rotation * rot_noise);
+        let (lin, ang) = if self.tick == 0 {
+            (Vector3::zeros(), Vector3::zeros())
+        } else {
+            (t_noisy / period_s, rel.rotation.scaled_axis() / period_s)
+        };
+        if self.tick > 0 {
+            self.vo_pose *= rel;
+        }
+        let sv = (sd / period_s).powi(2);
+        let sr = (c.rotation_noise_deg.to_radians() / period_s).powi(2);
+        let d = st.odometer_m.max(0.01);
+        let odo = odometry(
+            st.stamp_ns,
+            &self.vo_pose,
+            &lin,
+            &ang,
+            [(0.01 * d).powi(2) + 1e-6, (0.01 * d).powi(2) + 1e-6, (0.01 * d).powi(2) + 1e-6, 1e-4, 1e-4, 1e-4 * d],
+            [sv, sv, sv, sr, sr, sr],
+        );
+        let tf = TFMessage {
+            transforms: vec![ros_transform(st.stamp_ns, topics::ODOM_FRAME, topics::BASE_FRAME, &self.vo_pose)],
+        };
+        (odo, tf)
+    }
+
+    fn emit_stereo(&mut self, st: &RoverState, s: &SensorsConfig, stamp: u64) {
+        let Some(renderer) = self.renderer.as_ref() else {
+            return;
+        };
+        let cam = &s.camera;
+        let left_pose = st.odom_from_base * self.base_from_left;
+        let right_pose = st.odom_from_base * self.base_from_right;
+        let key = mix64(self.image_seed ^ self.frame.wrapping_mul(0x2545_F491_4F6C_DD1D));
+        let left = renderer.render(&self.world, &self.intr, &left_pose, cam.encoding, key, false);
+        let right = renderer.render(&self.world, &self.intr, &right_pose, cam.encoding, mix64(key ^ 0x77), false);
+        self.frame += 1;
+        let info_l = camera_info(stamp, topics::LEFT_OPTICAL_FRAME, &self.intr, 0.0);
+        let info_r = camera_info(stamp, topics::RIGHT_OPTICAL_FRAME, &self.intr, cam.baseline_m);
+        self.push(topics::LEFT_INFO, stamp, false, Payload::CameraInfo(info_l));
+        self.push(topics::LEFT_IMAGE, stamp, false, Payload::Image(image_msg(stamp, topics::LEFT_OPTICAL_FRAME, left.data, &self.intr, cam.encoding)));
+        self.push(topics::RIGHT_INFO, stamp, false, Payload::CameraInfo(info_r));
+        self.push(topics::RIGHT_IMAGE, stamp, false, Payload::Image(image_msg(stamp, topics::RIGHT_OPTICAL_FRAME, right.data, &self.intr, cam.encoding)));
+    }
+}
+
+impl Iterator for Simulator {
+    type Item = SimMessage;
+    fn next(&mut self) -> Option<SimMessage> {
+        self.next_message()
+    }
+}
+
+fn chan<T: RosMessage>(topic: &'static str, latched: bool, rate_hz: f64) -> ChannelInfo {
+    let sensor_data = topic.starts_with("/stereo/") || topic == topics::IMU;
+    ChannelInfo {
+        topic,
+        type_name: T::TYPE_NAME,
+        schema_text: T::SCHEMA_TEXT,
+        latched,
+        sensor_data,
+        rate_hz,
+    }
+}
+
+/// CameraInfo of a rectified camera; `baseline_m` > 0 for the right camera (P[3] = -fx * B).
+pub fn camera_info(stamp_ns: u64, frame: &str, intr: &Intrinsics, baseline_m: f64) -> CameraInfo {
+    let (fx, fy, cx, cy) = (intr.fx_px, intr.fy_px, intr.cx_px, intr.cy_px);
+    CameraInfo {
+        header: header(stamp_ns, frame),
+        height: intr.height,
+        width: intr.width,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [fx, 0.0, cx, -fx * baseline_m, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        binning_x: 0,
+        binning_y: 0,
+        roi: Default::default(),
+    }
+}
+
+fn image_msg(stamp_ns: u64, frame: &str, data: Vec<u8>, intr: &Intrinsics, enc: Encoding) -> Image {
+    Image {
+        header: header(stamp_ns, frame),
+        height: intr.height,
+        width: intr.width,
+        encoding: enc.ros_name().into(),
+        is_bigendian: 0,
+        step: intr.width * enc.channels() as u32,
+        data,
+    }
+}
+
+/// Converts an output error into a [`SimError::Output`].
+pub fn output_error(topic: &str, e: impl std::fmt::Display) -> SimError {
+    SimError::Output {
+        topic: topic.to_string(),
+        message: e.to_string(),
+    }
+}
