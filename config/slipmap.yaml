@@ -53,8 +53,8 @@ slipmap:
     em_restarts: 5
     nonneg_theta: false
     seed: 7
-    min_train_samples: 30
-    retrain_every_samples: 25
+    min_train_samples: 20
+    retrain_every_samples: 20
     retrain_period_s: 30.0
     deterministic_training: false
     train_latency_s: 1.0

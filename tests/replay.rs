@@ -3,6 +3,8 @@
 //! report metrics stay within measured thresholds; two replays are byte-identical; a replay killed
 //! with SIGKILL and restarted on the same data directory loses no logged sample and trains again.
 
+#![allow(clippy::unwrap_used)] // test helpers
+
 mod common;
 
 use std::path::{Path, PathBuf};
@@ -19,7 +21,7 @@ fn sim_bag() -> Option<&'static PathBuf> {
     static BAG: OnceLock<Option<PathBuf>> = OnceLock::new();
     BAG.get_or_init(|| {
         shared_data()?; // the world's textures live in shared/data
-        let dir = std::env::temp_dir().join(format!("slipmap-replay-test-{}", std::process::id()));
+        let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("slipmap-replay-test");
         let bag = dir.join("tiny");
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
@@ -27,7 +29,15 @@ fn sim_bag() -> Option<&'static PathBuf> {
         let st = Command::new(slipmap_bin())
             .args(["sim", "--world"])
             .arg(&world)
-            .args(["--seconds", SIM_SECONDS, "--seed", "1", "--out"])
+            .args([
+                "--seconds",
+                SIM_SECONDS,
+                "--seed",
+                "1",
+                "--encoding",
+                "rgb8",
+                "--out",
+            ])
             .arg(&bag)
             .status()
             .unwrap();
@@ -39,14 +49,21 @@ fn sim_bag() -> Option<&'static PathBuf> {
 
 fn replay(bag: &Path, out: &Path, data_dir: Option<&Path>, extra: &[&str]) -> std::process::Output {
     let mut c = Command::new(slipmap_bin());
-    c.arg("replay").arg(bag).arg("--params").arg(workspace_root().join("config/slipmap.yaml"));
+    c.arg("replay")
+        .arg(bag)
+        .arg("--params")
+        .arg(workspace_root().join("config/slipmap.yaml"));
     c.arg("--out").arg(out).arg("--quiet");
     if let Some(d) = data_dir {
         c.arg("--data-dir").arg(d);
     }
     c.args(extra);
     let o = c.output().unwrap();
-    assert!(o.status.success(), "replay failed: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "replay failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     o
 }
 
@@ -57,11 +74,16 @@ fn report(out: &Path) -> serde_json::Value {
 fn count_samples(data_dir: &Path) -> usize {
     // Reading the sample log the way the pipeline does.
     let mut n = 0;
-    let Ok(rd) = std::fs::read_dir(data_dir.join("samples")) else { return 0 };
+    let Ok(rd) = std::fs::read_dir(data_dir.join("samples")) else {
+        return 0;
+    };
     let mut files: Vec<PathBuf> = rd.map(|e| e.unwrap().path()).collect();
     files.sort();
     for f in files {
-        n += slipmap_pipeline::persist::read_sample_file(&f).unwrap().0.len();
+        n += slipmap_pipeline::persist::read_sample_file(&f)
+            .unwrap()
+            .0
+            .len();
     }
     n
 }
@@ -91,7 +113,13 @@ fn replay_end_to_end_and_deterministic() {
     let slip = r["slip_measurement_rms_pct"].as_f64().unwrap();
     assert!(slope <= 1.5, "slope RMS {slope} deg");
     assert!(slip <= 3.0, "slip measurement RMS {slip} %");
-    for f in ["outputs.mcap", "report.json", "slip_curves.png", "costmap.png", "clusters.png"] {
+    for f in [
+        "outputs.mcap",
+        "report.json",
+        "slip_curves.png",
+        "costmap.png",
+        "clusters.png",
+    ] {
         assert!(a.join(f).is_file(), "{f} written");
     }
     // Determinism.
@@ -136,13 +164,26 @@ fn sigkill_mid_run_loses_no_logged_sample() {
     let _ = child.wait();
     let after_kill = count_samples(&data);
     assert!(before >= 10, "samples logged before the kill: {before}");
-    assert!(after_kill >= before, "a logged sample was lost by the kill: {before} -> {after_kill}");
+    assert!(
+        after_kill >= before,
+        "a logged sample was lost by the kill: {before} -> {after_kill}"
+    );
     // Restart on the same data dir: everything reloaded, training resumes.
     let out = tmp.path().join("restart");
     replay(bag, &out, Some(&data), &[]);
     let r = report(&out);
-    assert_eq!(r["samples_reloaded"].as_u64().unwrap() as usize, after_kill, "every logged sample reloaded");
-    assert!(r["samples_total"].as_u64().unwrap() as usize > after_kill, "new samples appended");
-    assert!(r["models"].as_u64().unwrap() >= 1, "training resumed after the restart");
+    assert_eq!(
+        r["samples_reloaded"].as_u64().unwrap() as usize,
+        after_kill,
+        "every logged sample reloaded"
+    );
+    assert!(
+        r["samples_total"].as_u64().unwrap() as usize > after_kill,
+        "new samples appended"
+    );
+    assert!(
+        r["models"].as_u64().unwrap() >= 1,
+        "training resumed after the restart"
+    );
     assert!(count_samples(&data) >= after_kill + r["samples"].as_u64().unwrap() as usize);
 }

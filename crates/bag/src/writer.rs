@@ -101,6 +101,16 @@ const HASH_KEY: &str = "topic_type_hash";
 /// ROS distribution whose message definitions msgs/ holds.
 const ROS_DISTRO: &str = "jazzy";
 
+/// RIHS01 hash recorded for a topic type: known message types only. Service request/response
+/// types get none (ROS 2 never records them as topics, and `rosbags` rejects a hash it cannot
+/// recompute for them).
+fn topic_type_hash(type_name: &str) -> &'static str {
+    if !type_name.contains("/msg/") {
+        return "";
+    }
+    slipmap_msgs::type_hash_for(type_name).unwrap_or_default()
+}
+
 impl BagWriter {
     /// Creates a bag. A path ending in `.mcap` gives a single MCAP file; any other path is a
     /// rosbag2 bag folder (created; must not exist or be empty) holding `<name>_0.mcap` and, after
@@ -215,8 +225,7 @@ impl BagWriter {
         };
         let mut metadata = BTreeMap::new();
         metadata.insert(QOS_KEY.to_string(), qos.to_rosbag2_yaml());
-        let hash = slipmap_msgs::type_hash_for(type_name).unwrap_or_default();
-        metadata.insert(HASH_KEY.to_string(), hash.to_string());
+        metadata.insert(HASH_KEY.to_string(), topic_type_hash(type_name).to_string());
         let channel_id = self
             .writer
             .add_channel(schema_id, topic, "cdr", &metadata)
@@ -315,9 +324,7 @@ impl BagWriter {
                         type_name: t.type_name.clone(),
                         serialization_format: "cdr".to_string(),
                         offered_qos_profiles: serde_yaml::Value::String(t.qos.to_rosbag2_yaml()),
-                        type_description_hash: slipmap_msgs::type_hash_for(&t.type_name)
-                            .unwrap_or_default()
-                            .to_string(),
+                        type_description_hash: topic_type_hash(&t.type_name).to_string(),
                     },
                     message_count: t.count,
                 })

@@ -33,7 +33,10 @@ pub fn write_all(out: &Path, pipeline: &Pipeline, run: &ReplayRun) -> anyhow::Re
 }
 
 fn learnt_class(pipeline: &Pipeline, f: &[f64], slope_deg: f64) -> Option<usize> {
-    pipeline.model().and_then(|m| m.predict(f, slope_deg).ok()).map(|p| p.class)
+    pipeline
+        .model()
+        .and_then(|m| m.predict(f, slope_deg).ok())
+        .map(|p| p.class)
 }
 
 fn slip_curves(path: &Path, pipeline: &Pipeline, run: &ReplayRun) -> anyhow::Result<()> {
@@ -43,38 +46,77 @@ fn slip_curves(path: &Path, pipeline: &Pipeline, run: &ReplayRun) -> anyhow::Res
     let samples = pipeline.samples();
     // left: learnt
     {
-        let mut c = ChartBuilder::on(&l).margin(15).build_cartesian_2d(-20f64..20f64, -20f64..100f64)?;
-        c.draw_series(std::iter::once(PathElement::new(vec![(-20.0, 0.0), (20.0, 0.0)], BLACK.mix(0.3))))?;
-        c.draw_series(std::iter::once(PathElement::new(vec![(0.0, -20.0), (0.0, 100.0)], BLACK.mix(0.3))))?;
+        let mut c = ChartBuilder::on(&l)
+            .margin(15)
+            .build_cartesian_2d(-20f64..20f64, -20f64..100f64)?;
+        c.draw_series(std::iter::once(PathElement::new(
+            vec![(-20.0, 0.0), (20.0, 0.0)],
+            BLACK.mix(0.3),
+        )))?;
+        c.draw_series(std::iter::once(PathElement::new(
+            vec![(0.0, -20.0), (0.0, 100.0)],
+            BLACK.mix(0.3),
+        )))?;
         c.draw_series(samples.iter().map(|s| {
             let k = learnt_class(pipeline, &s.features, s.slope_deg).unwrap_or(7);
             Circle::new((s.slope_deg, s.slip_pct), 3, colour(k).filled())
         }))?;
         if let Some(m) = pipeline.model() {
             for j in 0..m.n_classes() {
-                let pts: Vec<(f64, f64)> = (-200..=200).map(|i| f64::from(i) * 0.1).map(|y| (y, m.slip_curve_pct(j, y))).collect();
-                c.draw_series(std::iter::once(PathElement::new(pts, colour(j).stroke_width(3))))?;
+                let pts: Vec<(f64, f64)> = (-200..=200)
+                    .map(|i| f64::from(i) * 0.1)
+                    .map(|y| (y, m.slip_curve_pct(j, y)))
+                    .collect();
+                c.draw_series(std::iter::once(PathElement::new(
+                    pts,
+                    colour(j).stroke_width(3),
+                )))?;
             }
         }
     }
     // right: truth
     {
-        let mut c = ChartBuilder::on(&r).margin(15).build_cartesian_2d(-20f64..20f64, -20f64..100f64)?;
-        c.draw_series(std::iter::once(PathElement::new(vec![(-20.0, 0.0), (20.0, 0.0)], BLACK.mix(0.3))))?;
-        c.draw_series(std::iter::once(PathElement::new(vec![(0.0, -20.0), (0.0, 100.0)], BLACK.mix(0.3))))?;
+        let mut c = ChartBuilder::on(&r)
+            .margin(15)
+            .build_cartesian_2d(-20f64..20f64, -20f64..100f64)?;
+        c.draw_series(std::iter::once(PathElement::new(
+            vec![(-20.0, 0.0), (20.0, 0.0)],
+            BLACK.mix(0.3),
+        )))?;
+        c.draw_series(std::iter::once(PathElement::new(
+            vec![(0.0, -20.0), (0.0, 100.0)],
+            BLACK.mix(0.3),
+        )))?;
         let mut pts = Vec::new();
         for s in &run.samples {
             let mid = (s.traverse_start_stamp.to_nanos() + s.traverse_end_stamp.to_nanos()) / 2;
-            if let Some(t) = run.truth_samples.iter().find(|t| t.traverse_start_stamp.to_nanos() <= mid && mid <= t.traverse_end_stamp.to_nanos()) {
-                let k = t.features.first().map(|v| v.round().max(0.0) as usize).unwrap_or(7);
+            if let Some(t) = run.truth_samples.iter().find(|t| {
+                t.traverse_start_stamp.to_nanos() <= mid && mid <= t.traverse_end_stamp.to_nanos()
+            }) {
+                let k = t
+                    .features
+                    .first()
+                    .map(|v| v.round().max(0.0) as usize)
+                    .unwrap_or(7);
                 pts.push((s.slope_deg, s.slip_pct, k));
             }
         }
-        c.draw_series(pts.iter().map(|(x, y, k)| Circle::new((*x, *y), 3, colour(*k).filled())))?;
+        c.draw_series(
+            pts.iter()
+                .map(|(x, y, k)| Circle::new((*x, *y), 3, colour(*k).filled())),
+        )?;
         if let Some(tc) = &run.truth_curves {
             for curve in &tc.curves {
-                let p: Vec<(f64, f64)> = curve.slope_deg.iter().copied().zip(curve.slip_pct.iter().copied()).collect();
-                c.draw_series(std::iter::once(PathElement::new(p, colour(usize::from(curve.class_id)).stroke_width(3))))?;
+                let p: Vec<(f64, f64)> = curve
+                    .slope_deg
+                    .iter()
+                    .copied()
+                    .zip(curve.slip_pct.iter().copied())
+                    .collect();
+                c.draw_series(std::iter::once(PathElement::new(
+                    p,
+                    colour(usize::from(curve.class_id)).stroke_width(3),
+                )))?;
             }
         }
     }
@@ -90,7 +132,10 @@ fn grey(v: f64) -> RGBColor {
 /// True slip-curve value (%) of a terrain at a slope, by linear interpolation of the truth curve.
 fn truth_slip(run: &ReplayRun, class: usize, slope_deg: f64) -> Option<f64> {
     let tc = run.truth_curves.as_ref()?;
-    let c = tc.curves.iter().find(|c| usize::from(c.class_id) == class)?;
+    let c = tc
+        .curves
+        .iter()
+        .find(|c| usize::from(c.class_id) == class)?;
     let (x, y) = (&c.slope_deg, &c.slip_pct);
     if x.is_empty() {
         return None;
@@ -118,13 +163,19 @@ fn costmap(path: &Path, pipeline: &Pipeline, run: &ReplayRun) -> anyhow::Result<
     let first = win.first_cell();
     let cell_px = (480 / n.max(1)).max(1);
     let unknown = RGBColor(40, 60, 160);
-    let preds: std::collections::BTreeMap<_, _> = pipeline.cells().filter_map(|(k, v)| v.prediction.map(|p| (*k, p.slip_pct))).collect();
+    let preds: std::collections::BTreeMap<_, _> = pipeline
+        .cells()
+        .filter_map(|(k, v)| v.prediction.map(|p| (*k, p.slip_pct)))
+        .collect();
     for dx in 0..n {
         for dy in 0..n {
             let idx = slipmap_geometry::grid::CellIdx::new(first.ix + dx, first.iy + dy);
             let c = preds.get(&idx).map(|v| grey(*v)).unwrap_or(unknown);
             let (x0, y0) = (10 + dx * cell_px, 10 + (n - 1 - dy) * cell_px);
-            l.draw(&Rectangle::new([(x0, y0), (x0 + cell_px, y0 + cell_px)], c.filled()))?;
+            l.draw(&Rectangle::new(
+                [(x0, y0), (x0 + cell_px, y0 + cell_px)],
+                c.filled(),
+            ))?;
         }
     }
     // truth grid (grid_map layout: index (0,0) at max x, max y; column-major)
@@ -149,7 +200,9 @@ fn costmap(path: &Path, pipeline: &Pipeline, run: &ReplayRun) -> anyhow::Result<
                         let class = g.data[ci].data.get(k).copied().unwrap_or(f32::NAN);
                         let slope = g.data[si].data.get(k).copied().unwrap_or(f32::NAN);
                         if class.is_finite() && slope.is_finite() {
-                            truth_slip(run, class.round().max(0.0) as usize, f64::from(slope)).map(grey).unwrap_or(unknown)
+                            truth_slip(run, class.round().max(0.0) as usize, f64::from(slope))
+                                .map(grey)
+                                .unwrap_or(unknown)
                         } else {
                             unknown
                         }
@@ -157,7 +210,10 @@ fn costmap(path: &Path, pipeline: &Pipeline, run: &ReplayRun) -> anyhow::Result<
                         unknown
                     };
                     let (x0, y0) = (10 + dx * cell_px, 10 + (n - 1 - dy) * cell_px);
-                    r.draw(&Rectangle::new([(x0, y0), (x0 + cell_px, y0 + cell_px)], col.filled()))?;
+                    r.draw(&Rectangle::new(
+                        [(x0, y0), (x0 + cell_px, y0 + cell_px)],
+                        col.filled(),
+                    ))?;
                 }
             }
         }
@@ -173,13 +229,24 @@ fn clusters(path: &Path, pipeline: &Pipeline) -> anyhow::Result<()> {
     let pts: Vec<(f64, f64, usize)> = samples
         .iter()
         .filter(|s| s.features.len() >= 2)
-        .map(|s| (s.features[0], s.features[1], learnt_class(pipeline, &s.features, s.slope_deg).unwrap_or(7)))
+        .map(|s| {
+            (
+                s.features[0],
+                s.features[1],
+                learnt_class(pipeline, &s.features, s.slope_deg).unwrap_or(7),
+            )
+        })
         .collect();
     if pts.is_empty() {
         root.present()?;
         return Ok(());
     }
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for (x, y, _) in &pts {
         x0 = x0.min(*x);
         x1 = x1.max(*x);
@@ -187,12 +254,21 @@ fn clusters(path: &Path, pipeline: &Pipeline) -> anyhow::Result<()> {
         y1 = y1.max(*y);
     }
     let (px, py) = (((x1 - x0) * 0.05).max(1e-3), ((y1 - y0) * 0.05).max(1e-3));
-    let mut c = ChartBuilder::on(&root).margin(15).build_cartesian_2d((x0 - px)..(x1 + px), (y0 - py)..(y1 + py))?;
-    c.draw_series(pts.iter().map(|(x, y, k)| Circle::new((*x, *y), 3, colour(*k).filled())))?;
+    let mut c = ChartBuilder::on(&root)
+        .margin(15)
+        .build_cartesian_2d((x0 - px)..(x1 + px), (y0 - py)..(y1 + py))?;
+    c.draw_series(
+        pts.iter()
+            .map(|(x, y, k)| Circle::new((*x, *y), 3, colour(*k).filled())),
+    )?;
     if let Some(m) = pipeline.model() {
         for (j, cl) in m.classes().iter().enumerate() {
             if cl.mean.len() >= 2 {
-                c.draw_series(std::iter::once(Cross::new((cl.mean[0], cl.mean[1]), 10, colour(j).stroke_width(3))))?;
+                c.draw_series(std::iter::once(Cross::new(
+                    (cl.mean[0], cl.mean[1]),
+                    10,
+                    colour(j).stroke_width(3),
+                )))?;
             }
         }
     }

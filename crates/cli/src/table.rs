@@ -95,9 +95,16 @@ impl SampleTable {
             .trim(csv::Trim::All)
             .from_path(path)
             .with_context(|| format!("opening sample table {}", path.display()))?;
-        let headers = rdr.headers().with_context(|| format!("{}: line 1: reading the header", path.display()))?.clone();
+        let headers = rdr
+            .headers()
+            .with_context(|| format!("{}: line 1: reading the header", path.display()))?
+            .clone();
         let col = |name: &str| headers.iter().position(|h| h == name);
-        let need = |name: &str| col(name).ok_or_else(|| cell_err(path, 1, name, "required column is missing from the header"));
+        let need = |name: &str| {
+            col(name).ok_or_else(|| {
+                cell_err(path, 1, name, "required column is missing from the header")
+            })
+        };
         let c_slope = need("slope_deg")?;
         let c_slip = need("slip_pct")?;
         let c_run = col("run");
@@ -105,33 +112,58 @@ impl SampleTable {
         let c_label = col("label");
         let c_true = col("slip_true_pct");
         let c_patch = col("patch");
-        let crop_cols: Vec<Option<usize>> = ["patch_x", "patch_y", "patch_w", "patch_h"].iter().map(|c| col(c)).collect();
+        let crop_cols: Vec<Option<usize>> = ["patch_x", "patch_y", "patch_w", "patch_h"]
+            .iter()
+            .map(|c| col(c))
+            .collect();
         let mut f_cols = Vec::new();
         while let Some(c) = col(&format!("f{}", f_cols.len())) {
             f_cols.push(c);
         }
         if f_cols.is_empty() && c_patch.is_none() {
-            return Err(cell_err(path, 1, "f0", "the table needs feature columns f0, f1, ... or a `patch` column"));
+            return Err(cell_err(
+                path,
+                1,
+                "f0",
+                "the table needs feature columns f0, f1, ... or a `patch` column",
+            ));
         }
         let mut rows = Vec::new();
         for (i, rec) in rdr.records().enumerate() {
-            let line = rec.as_ref().ok().and_then(|r| r.position()).map_or(i as u64 + 2, |p| p.line());
+            // One line per record (the csv crate's own line count is off by one on CRLF files).
+            let line = i as u64 + 2;
             let rec = rec.map_err(|e| anyhow!("{}: line {line}: {e}", path.display()))?;
             let get = |c: usize, name: &str| -> Result<&str> {
-                rec.get(c).ok_or_else(|| cell_err(path, line, name, "missing cell (row is shorter than the header)"))
+                rec.get(c).ok_or_else(|| {
+                    cell_err(
+                        path,
+                        line,
+                        name,
+                        "missing cell (row is shorter than the header)",
+                    )
+                })
             };
             let num = |c: usize, name: &str| -> Result<f64> {
                 let s = get(c, name)?;
-                let v: f64 = s.parse().map_err(|_| cell_err(path, line, name, format!("`{s}` is not a number")))?;
+                let v: f64 = s
+                    .parse()
+                    .map_err(|_| cell_err(path, line, name, format!("`{s}` is not a number")))?;
                 if !v.is_finite() {
-                    return Err(cell_err(path, line, name, format!("`{s}` is not a finite number")));
+                    return Err(cell_err(
+                        path,
+                        line,
+                        name,
+                        format!("`{s}` is not a finite number"),
+                    ));
                 }
                 Ok(v)
             };
             let run = match c_run {
                 Some(c) => {
                     let s = get(c, "run")?;
-                    s.parse::<i64>().map_err(|_| cell_err(path, line, "run", format!("`{s}` is not an integer")))?
+                    s.parse::<i64>().map_err(|_| {
+                        cell_err(path, line, "run", format!("`{s}` is not an integer"))
+                    })?
                 }
                 None => 0,
             };
@@ -139,11 +171,22 @@ impl SampleTable {
                 Some(c) => match get(c, "split")? {
                     "train" => Some(Split::Train),
                     "test" => Some(Split::Test),
-                    s => return Err(cell_err(path, line, "split", format!("`{s}` is neither `train` nor `test`"))),
+                    s => {
+                        return Err(cell_err(
+                            path,
+                            line,
+                            "split",
+                            format!("`{s}` is neither `train` nor `test`"),
+                        ))
+                    }
                 },
                 None => None,
             };
-            let features = f_cols.iter().enumerate().map(|(k, c)| num(*c, &format!("f{k}"))).collect::<Result<Vec<_>>>()?;
+            let features = f_cols
+                .iter()
+                .enumerate()
+                .map(|(k, c)| num(*c, &format!("f{k}")))
+                .collect::<Result<Vec<_>>>()?;
             let patch = match c_patch {
                 Some(c) => {
                     let s = get(c, "patch")?;
@@ -156,13 +199,24 @@ impl SampleTable {
             };
             let mut crop = [0u32; 4];
             let mut any_crop = false;
-            for (k, (c, name)) in crop_cols.iter().zip(["patch_x", "patch_y", "patch_w", "patch_h"]).enumerate() {
+            for (k, (c, name)) in crop_cols
+                .iter()
+                .zip(["patch_x", "patch_y", "patch_w", "patch_h"])
+                .enumerate()
+            {
                 if let Some(c) = c {
                     let s = get(*c, name)?;
                     if s.is_empty() {
                         continue;
                     }
-                    crop[k] = s.parse().map_err(|_| cell_err(path, line, name, format!("`{s}` is not a non-negative integer")))?;
+                    crop[k] = s.parse().map_err(|_| {
+                        cell_err(
+                            path,
+                            line,
+                            name,
+                            format!("`{s}` is not a non-negative integer"),
+                        )
+                    })?;
                     any_crop = true;
                 }
             }
@@ -222,7 +276,9 @@ impl SampleTable {
 
     /// Class index of a row's label (position in [`SampleTable::label_names`]).
     pub fn label_index(&self, row: &SampleRow) -> Option<usize> {
-        row.label.as_ref().and_then(|l| self.label_names.binary_search(l).ok())
+        row.label
+            .as_ref()
+            .and_then(|l| self.label_names.binary_search(l).ok())
     }
 
     /// Builds a learner data set from rows and their feature vectors (labels attached when
@@ -232,12 +288,22 @@ impl SampleTable {
         let mut flat = Vec::with_capacity(rows.len() * d);
         for (r, f) in rows.iter().zip(features) {
             if f.len() != d {
-                return Err(cell_err(&self.path, r.line, "features", format!("{} features, expected {d}", f.len())));
+                return Err(cell_err(
+                    &self.path,
+                    r.line,
+                    "features",
+                    format!("{} features, expected {d}", f.len()),
+                ));
             }
             flat.extend_from_slice(f);
         }
-        let ds = SlipDataset::new(d, flat, rows.iter().map(|r| r.slope_deg).collect(), rows.iter().map(|r| r.slip_pct).collect())
-            .with_context(|| format!("{}: building the data set", self.path.display()))?;
+        let ds = SlipDataset::new(
+            d,
+            flat,
+            rows.iter().map(|r| r.slope_deg).collect(),
+            rows.iter().map(|r| r.slip_pct).collect(),
+        )
+        .with_context(|| format!("{}: building the data set", self.path.display()))?;
         let labels: Option<Vec<usize>> = rows.iter().map(|r| self.label_index(r)).collect();
         Ok(match labels {
             Some(l) => ds.with_labels(l)?,
@@ -270,32 +336,58 @@ impl FeatureKind {
 
 /// Features of one run's train and test rows plus the spec to save in the model (see the
 /// module docs for the plug-in contract).
-pub fn featurize(kind: FeatureKind, table: &SampleTable, train: &[&SampleRow], test: &[&SampleRow]) -> Result<(Vec<Vec<f64>>, Vec<Vec<f64>>, FeatureSpec)> {
+pub fn featurize(
+    kind: FeatureKind,
+    table: &SampleTable,
+    train: &[&SampleRow],
+    test: &[&SampleRow],
+) -> Result<crate::cmd::features::RunFeatures> {
     match kind {
         FeatureKind::Given => {
             if table.n_features == 0 {
-                return Err(cell_err(&table.path, 1, "f0", "`--features given` needs columns f0, f1, ..."));
+                return Err(cell_err(
+                    &table.path,
+                    1,
+                    "f0",
+                    "`--features given` needs columns f0, f1, ...",
+                ));
             }
-            let f = |rows: &[&SampleRow]| rows.iter().map(|r| r.features.clone()).collect::<Vec<_>>();
-            Ok((f(train), f(test), FeatureSpec { kind: "given".into(), dim: table.n_features, state: serde_json::Value::Null }))
+            let f =
+                |rows: &[&SampleRow]| rows.iter().map(|r| r.features.clone()).collect::<Vec<_>>();
+            Ok((
+                f(train),
+                f(test),
+                FeatureSpec {
+                    kind: "given".into(),
+                    dim: table.n_features,
+                    state: serde_json::Value::Null,
+                },
+            ))
         }
-        FeatureKind::Rg | FeatureKind::Texton => crate::cmd::features::featurize_runs(kind.name(), table, train, test),
+        FeatureKind::Rg | FeatureKind::Texton => {
+            crate::cmd::features::featurize_runs(kind.name(), table, train, test)
+        }
     }
 }
 
 /// Features of `rows` for a saved model: the table's `f0..` for `given`, or the model's
 /// fitted featurizer (texton dictionary, Isomap) applied out of sample for `rg`/`texton`.
-pub fn featurize_with_spec(spec: Option<&FeatureSpec>, table: &SampleTable, rows: &[&SampleRow]) -> Result<Vec<Vec<f64>>> {
+pub fn featurize_with_spec(
+    spec: Option<&FeatureSpec>,
+    table: &SampleTable,
+    rows: &[&SampleRow],
+) -> Result<Vec<Vec<f64>>> {
     match spec.map(|s| s.kind.as_str()) {
         None | Some("given") => Ok(featurize(FeatureKind::Given, table, &[], rows)?.1),
         Some("rg") | Some("texton") => {
             let state = spec.map(|s| s.state.clone()).unwrap_or_default();
-            let fz: slipmap_vision::Featurizer =
-                serde_json::from_value(state).context("the model's feature spec does not hold a valid featurizer")?;
+            let fz: slipmap_vision::Featurizer = serde_json::from_value(state)
+                .context("the model's feature spec does not hold a valid featurizer")?;
             rows.iter()
                 .map(|r| {
                     let patch = crate::cmd::features::load_patch(table, r)?;
-                    fz.transform(patch.view()).map_err(|e| cell_err(&table.path, r.line, "patch", e))
+                    fz.transform(patch.view())
+                        .map_err(|e| cell_err(&table.path, r.line, "patch", e))
                 })
                 .collect()
         }
@@ -317,8 +409,19 @@ mod tests {
     const HEAD: &str = "run,split,f0,f1,slope_deg,slip_pct,label\n";
 
     #[test]
+    fn crlf_line_numbers() {
+        let t = table("run,split,f0,slope_deg,slip_pct\r\n0,train,1,2,3\r\n0,test,1,x,3\r\n")
+            .unwrap_err()
+            .to_string();
+        assert!(t.contains("line 3"), "{t}");
+    }
+
+    #[test]
     fn reads_a_good_table() {
-        let t = table(&format!("{HEAD}0,train,0.1,0.2,3,4,sand\n1,test,0.3,0.4,5,6,soil\n")).unwrap();
+        let t = table(&format!(
+            "{HEAD}0,train,0.1,0.2,3,4,sand\n1,test,0.3,0.4,5,6,soil\n"
+        ))
+        .unwrap();
         assert_eq!(t.rows.len(), 2);
         assert_eq!(t.n_features, 2);
         assert_eq!(t.rows[1].line, 3);
@@ -328,7 +431,9 @@ mod tests {
 
     #[test]
     fn missing_column_names_header() {
-        let e = table("run,split,f0,slip_pct\n0,train,1,2\n").unwrap_err().to_string();
+        let e = table("run,split,f0,slip_pct\n0,train,1,2\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("line 1") && e.contains("slope_deg"), "{e}");
         let e = table("slope_deg,slip_pct\n1,2\n").unwrap_err().to_string();
         assert!(e.contains("line 1") && e.contains("f0"), "{e}");
@@ -336,13 +441,26 @@ mod tests {
 
     #[test]
     fn non_numeric_and_nan_cells_name_line_and_column() {
-        let e = table(&format!("{HEAD}0,train,0.1,0.2,3,4,sand\n0,train,0.1,abc,3,4,sand\n")).unwrap_err().to_string();
-        assert!(e.contains("line 3") && e.contains("`f1`") && e.contains("abc"), "{e}");
-        let e = table(&format!("{HEAD}0,train,0.1,0.2,NaN,4,sand\n")).unwrap_err().to_string();
+        let e = table(&format!(
+            "{HEAD}0,train,0.1,0.2,3,4,sand\n0,train,0.1,abc,3,4,sand\n"
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("line 3") && e.contains("`f1`") && e.contains("abc"),
+            "{e}"
+        );
+        let e = table(&format!("{HEAD}0,train,0.1,0.2,NaN,4,sand\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("line 2") && e.contains("`slope_deg`"), "{e}");
-        let e = table(&format!("{HEAD}0,valid,0.1,0.2,1,4,sand\n")).unwrap_err().to_string();
+        let e = table(&format!("{HEAD}0,valid,0.1,0.2,1,4,sand\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("line 2") && e.contains("`split`"), "{e}");
-        let e = table(&format!("{HEAD}0,train,0.1,0.2\n")).unwrap_err().to_string();
+        let e = table(&format!("{HEAD}0,train,0.1,0.2\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("line 2"), "{e}");
         assert!(table(HEAD).is_err());
     }
@@ -351,8 +469,13 @@ mod tests {
     fn rg_needs_a_patch_column() {
         let t = table(&format!("{HEAD}0,train,0.1,0.2,3,4,sand\n")).unwrap();
         let rows: Vec<&SampleRow> = t.rows.iter().collect();
-        let e = featurize(FeatureKind::Rg, &t, &rows, &rows).unwrap_err().to_string();
+        let e = featurize(FeatureKind::Rg, &t, &rows, &rows)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("patch"), "{e}");
-        assert_eq!(featurize(FeatureKind::Given, &t, &rows, &rows).unwrap().0[0], vec![0.1, 0.2]);
+        assert_eq!(
+            featurize(FeatureKind::Given, &t, &rows, &rows).unwrap().0[0],
+            vec![0.1, 0.2]
+        );
     }
 }

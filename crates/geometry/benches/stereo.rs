@@ -9,7 +9,7 @@ use slipmap_geometry::{SgmMatcher, SgmParams};
 
 fn pair(w: u32, h: u32, shift: u32) -> (GrayImage, GrayImage) {
     let mut s = 0x1234_5678u32;
-    let tw = w + shift + 8;
+    let tw = w + 2 * shift + 8;
     let tex: Vec<u8> = (0..tw * h)
         .map(|_| {
             s ^= s << 13;
@@ -59,13 +59,17 @@ fn bench(c: &mut Criterion) {
         let id = format!("{w}x{h}");
         for paths in [8, 4] {
             let mut m = SgmMatcher::new(SgmParams::default().paths(paths)).expect("params");
-            g.bench_with_input(BenchmarkId::new(format!("slipmap_sgm{paths}"), &id), &(), |b, _| {
-                b.iter(|| m.compute(&l, &r).expect("match"))
-            });
+            g.bench_with_input(
+                BenchmarkId::new(format!("slipmap_sgm{paths}"), &id),
+                &(),
+                |b, _| b.iter(|| m.compute(&l, &r).expect("match")),
+            );
         }
-        g.bench_with_input(BenchmarkId::new("anchor_textbook_sad9x9", &id), &(), |b, _| {
-            b.iter(|| sad_block_matcher(&l, &r, 64))
-        });
+        g.bench_with_input(
+            BenchmarkId::new("anchor_textbook_sad9x9", &id),
+            &(),
+            |b, _| b.iter(|| sad_block_matcher(&l, &r, 64)),
+        );
     }
     g.finish();
 }

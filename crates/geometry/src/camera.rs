@@ -29,14 +29,38 @@ pub struct PinholeCamera {
 
 impl PinholeCamera {
     /// Builds a camera, checking that focal lengths are positive and all values finite.
-    pub fn new(fx_px: f64, fy_px: f64, cx_px: f64, cy_px: f64, width_px: u32, height_px: u32) -> Result<Self> {
-        check_param(fx_px.is_finite() && fx_px > 0.0, "fx_px", fx_px, "finite and > 0")?;
-        check_param(fy_px.is_finite() && fy_px > 0.0, "fy_px", fy_px, "finite and > 0")?;
+    pub fn new(
+        fx_px: f64,
+        fy_px: f64,
+        cx_px: f64,
+        cy_px: f64,
+        width_px: u32,
+        height_px: u32,
+    ) -> Result<Self> {
+        check_param(
+            fx_px.is_finite() && fx_px > 0.0,
+            "fx_px",
+            fx_px,
+            "finite and > 0",
+        )?;
+        check_param(
+            fy_px.is_finite() && fy_px > 0.0,
+            "fy_px",
+            fy_px,
+            "finite and > 0",
+        )?;
         check_param(cx_px.is_finite(), "cx_px", cx_px, "finite")?;
         check_param(cy_px.is_finite(), "cy_px", cy_px, "finite")?;
         check_param(width_px > 0, "width_px", f64::from(width_px), "> 0")?;
         check_param(height_px > 0, "height_px", f64::from(height_px), "> 0")?;
-        Ok(Self { fx_px, fy_px, cx_px, cy_px, width_px, height_px })
+        Ok(Self {
+            fx_px,
+            fy_px,
+            cx_px,
+            cy_px,
+            width_px,
+            height_px,
+        })
     }
 
     /// Builds a camera from a sensor_msgs/CameraInfo row-major K matrix (3x3).
@@ -56,12 +80,19 @@ impl PinholeCamera {
 
     /// Viewing ray direction (not normalised, z = 1) through a pixel, in the optical frame.
     pub fn ray_in_optical(&self, pixel: &Point2<f64>) -> Vector3<f64> {
-        Vector3::new((pixel.x - self.cx_px) / self.fx_px, (pixel.y - self.cy_px) / self.fy_px, 1.0)
+        Vector3::new(
+            (pixel.x - self.cx_px) / self.fx_px,
+            (pixel.y - self.cy_px) / self.fy_px,
+            1.0,
+        )
     }
 
     /// True when a pixel lies inside the image bounds.
     pub fn contains(&self, pixel: &Point2<f64>) -> bool {
-        pixel.x >= 0.0 && pixel.y >= 0.0 && pixel.x < f64::from(self.width_px) && pixel.y < f64::from(self.height_px)
+        pixel.x >= 0.0
+            && pixel.y >= 0.0
+            && pixel.x < f64::from(self.width_px)
+            && pixel.y < f64::from(self.height_px)
     }
 }
 
@@ -79,15 +110,34 @@ pub struct StereoRig {
 impl StereoRig {
     /// Builds a rig, checking the baseline is positive and doffs finite.
     pub fn new(left: PinholeCamera, baseline_m: f64, doffs_px: f64) -> Result<Self> {
-        check_param(baseline_m.is_finite() && baseline_m > 0.0, "baseline_m", baseline_m, "finite and > 0")?;
+        check_param(
+            baseline_m.is_finite() && baseline_m > 0.0,
+            "baseline_m",
+            baseline_m,
+            "finite and > 0",
+        )?;
         check_param(doffs_px.is_finite(), "doffs_px", doffs_px, "finite")?;
-        Ok(Self { left, baseline_m, doffs_px })
+        Ok(Self {
+            left,
+            baseline_m,
+            doffs_px,
+        })
     }
 
     /// Builds a rig from CameraInfo K of the left camera and P of the right camera (P\[3\] = -fx * B).
-    pub fn from_camera_info(k_left: &[f64; 9], p_right: &[f64; 12], width_px: u32, height_px: u32) -> Result<Self> {
+    pub fn from_camera_info(
+        k_left: &[f64; 9],
+        p_right: &[f64; 12],
+        width_px: u32,
+        height_px: u32,
+    ) -> Result<Self> {
         let left = PinholeCamera::from_k(k_left, width_px, height_px)?;
-        check_param(p_right[0].is_finite() && p_right[0] > 0.0, "p_right[0]", p_right[0], "finite and > 0")?;
+        check_param(
+            p_right[0].is_finite() && p_right[0] > 0.0,
+            "p_right[0]",
+            p_right[0],
+            "finite and > 0",
+        )?;
         let baseline_m = -p_right[3] / p_right[0];
         // Rectified ROS rigs share the principal point, except for P's own cx, which gives doffs.
         let doffs_px = p_right[2] - k_left[2];
@@ -102,7 +152,8 @@ impl StereoRig {
 
     /// Disparity (px) of a point at a given depth (m); `None` when depth is not positive.
     pub fn disparity_px(&self, depth_m: f64) -> Option<f64> {
-        (depth_m.is_finite() && depth_m > 0.0).then(|| self.left.fx_px * self.baseline_m / depth_m - self.doffs_px)
+        (depth_m.is_finite() && depth_m > 0.0)
+            .then(|| self.left.fx_px * self.baseline_m / depth_m - self.doffs_px)
     }
 
     /// Reprojects pixel (u, v) with disparity (px) to a point in the left optical frame (m).
@@ -115,7 +166,12 @@ impl StereoRig {
 
     /// Reprojects every `stride`-th valid pixel of a disparity map with depth <= `max_depth_m`
     /// to points in the left optical frame (m), in row-major order.
-    pub fn reproject_map(&self, disparity: &DisparityMap, stride: usize, max_depth_m: f64) -> Vec<Point3<f64>> {
+    pub fn reproject_map(
+        &self,
+        disparity: &DisparityMap,
+        stride: usize,
+        max_depth_m: f64,
+    ) -> Vec<Point3<f64>> {
         let stride = stride.max(1);
         let mut out = Vec::new();
         for v in (0..disparity.height()).step_by(stride) {
@@ -134,8 +190,14 @@ impl StereoRig {
 }
 
 /// Transforms points from frame b to frame a with `a_from_b`.
-pub fn transform_points(a_from_b: &Isometry3<f64>, points_in_b: &[Point3<f64>]) -> Vec<Point3<f64>> {
-    points_in_b.iter().map(|p| a_from_b.transform_point(p)).collect()
+pub fn transform_points(
+    a_from_b: &Isometry3<f64>,
+    points_in_b: &[Point3<f64>],
+) -> Vec<Point3<f64>> {
+    points_in_b
+        .iter()
+        .map(|p| a_from_b.transform_point(p))
+        .collect()
 }
 
 /// Middlebury-style calibration of a rectified pair (parsed from `calib.txt`).
@@ -172,14 +234,18 @@ impl StereoCalib {
                 continue;
             }
             let Some((key, value)) = line.split_once('=') else {
-                return Err(GeometryError::Calib(format!("line {} `{line}` has no `=`", lineno + 1)));
+                return Err(GeometryError::Calib(format!(
+                    "line {} `{line}` has no `=`",
+                    lineno + 1
+                )));
             };
             let key = key.trim();
             let value = value.trim();
             match key {
                 "cam0" | "cam1" => {
-                    let m = parse_matrix3(value)
-                        .ok_or_else(|| GeometryError::Calib(format!("`{key}` is not a 3x3 matrix: `{value}`")))?;
+                    let m = parse_matrix3(value).ok_or_else(|| {
+                        GeometryError::Calib(format!("`{key}` is not a 3x3 matrix: `{value}`"))
+                    })?;
                     if key == "cam0" {
                         fx = Some(m[0]);
                         fy = Some(m[4]);
@@ -234,7 +300,12 @@ mod tests {
     use super::*;
 
     fn rig() -> StereoRig {
-        StereoRig::new(PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480).unwrap(), 0.12, 0.0).unwrap()
+        StereoRig::new(
+            PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480).unwrap(),
+            0.12,
+            0.0,
+        )
+        .unwrap()
     }
 
     #[test]
@@ -248,6 +319,28 @@ mod tests {
     }
 
     #[test]
+    fn optical_to_base_to_odom_chain() {
+        use crate::patch::base_from_optical_looking_forward;
+        use nalgebra::{Translation3, UnitQuaternion, Vector3};
+        // Camera 1 m up, level, looking along base x; robot at (2, 3) in odom, yawed 90 deg.
+        let base_from_optical = base_from_optical_looking_forward(Vector3::new(0.0, 0.0, 1.0), 0.0);
+        let odom_from_base = Isometry3::from_parts(
+            Translation3::new(2.0, 3.0, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+        );
+        let r = rig();
+        // Pixel right of centre and below it, 3 m ahead: x right 0.48 m, y down 0.36 m.
+        let p_opt = r.reproject(400.0, 300.0, 20.0).unwrap();
+        let odom_from_optical = odom_from_base * base_from_optical;
+        let p_odom = transform_points(&odom_from_optical, &[p_opt])[0];
+        // Ahead in base = +y in odom; right in base (-y_base) = +x in odom.
+        assert!(
+            (p_odom - Point3::new(2.0 + 0.48, 3.0 + 3.0, 1.0 - 0.36)).norm() < 1e-9,
+            "{p_odom}"
+        );
+    }
+
+    #[test]
     fn behind_camera_and_bad_disparity_give_none() {
         let r = rig();
         assert!(r.left.project(&Point3::new(0.0, 0.0, -1.0)).is_none());
@@ -258,7 +351,9 @@ mod tests {
     #[test]
     fn camera_info_baseline_from_p() {
         let k = [500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0];
-        let p = [500.0, 0.0, 320.0, -60.0, 0.0, 500.0, 240.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+        let p = [
+            500.0, 0.0, 320.0, -60.0, 0.0, 500.0, 240.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ];
         let r = StereoRig::from_camera_info(&k, &p, 640, 480).unwrap();
         assert!((r.baseline_m - 0.12).abs() < 1e-12);
         assert_eq!(r.doffs_px, 0.0);

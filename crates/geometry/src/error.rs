@@ -91,7 +91,12 @@ pub enum GeometryError {
 pub type Result<T> = std::result::Result<T, GeometryError>;
 
 /// Returns an [`GeometryError::InvalidParam`] unless `ok` holds.
-pub(crate) fn check_param(ok: bool, field: &'static str, value: f64, rule: &'static str) -> Result<()> {
+pub(crate) fn check_param(
+    ok: bool,
+    field: &'static str,
+    value: f64,
+    rule: &'static str,
+) -> Result<()> {
     if ok {
         Ok(())
     } else {

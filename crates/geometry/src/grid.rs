@@ -59,14 +59,21 @@ pub struct CellGrid {
 
 impl Default for CellGrid {
     fn default() -> Self {
-        Self { cell_m: DEFAULT_CELL_M }
+        Self {
+            cell_m: DEFAULT_CELL_M,
+        }
     }
 }
 
 impl CellGrid {
     /// A grid with square cells of side `cell_m` (m, finite, > 0).
     pub fn new(cell_m: f64) -> Result<Self> {
-        check_param(cell_m.is_finite() && cell_m > 0.0, "cell_m", cell_m, "finite and > 0")?;
+        check_param(
+            cell_m.is_finite() && cell_m > 0.0,
+            "cell_m",
+            cell_m,
+            "finite and > 0",
+        )?;
         Ok(Self { cell_m })
     }
 
@@ -105,7 +112,12 @@ impl CellGrid {
         let y0 = f64::from(idx.iy) * self.cell_m;
         let x1 = x0 + self.cell_m;
         let y1 = y0 + self.cell_m;
-        [Point2::new(x0, y0), Point2::new(x1, y0), Point2::new(x1, y1), Point2::new(x0, y1)]
+        [
+            Point2::new(x0, y0),
+            Point2::new(x1, y0),
+            Point2::new(x1, y1),
+            Point2::new(x0, y1),
+        ]
     }
 }
 
@@ -121,11 +133,26 @@ pub struct CellMap<T> {
 impl<T> CellMap<T> {
     /// A map whose window spans `window_m` (m) on a side (at least one cell), centred on the robot.
     pub fn new(grid: CellGrid, window_m: f64) -> Result<Self> {
-        check_param(window_m.is_finite() && window_m > 0.0, "window_m", window_m, "finite and > 0")?;
+        check_param(
+            window_m.is_finite() && window_m > 0.0,
+            "window_m",
+            window_m,
+            "finite and > 0",
+        )?;
         let cells_side = (window_m / grid.cell_m()).ceil();
-        check_param(cells_side < 1.0e6, "window_m", window_m, "< 1e6 cells on a side")?;
+        check_param(
+            cells_side < 1.0e6,
+            "window_m",
+            window_m,
+            "< 1e6 cells on a side",
+        )?;
         let half_cells = ((cells_side as i32) / 2).max(0);
-        Ok(Self { grid, half_cells, centre: None, cells: BTreeMap::new() })
+        Ok(Self {
+            grid,
+            half_cells,
+            centre: None,
+            cells: BTreeMap::new(),
+        })
     }
 
     /// The grid this map is indexed on.
@@ -230,8 +257,14 @@ mod tests {
     #[test]
     fn floor_for_negative_coordinates() {
         let g = CellGrid::default();
-        assert_eq!(g.cell_of(&Point2::new(-0.01, 0.39)), Some(CellIdx::new(-1, 0)));
-        assert_eq!(g.cell_of(&Point2::new(0.4, -0.4)), Some(CellIdx::new(1, -1)));
+        assert_eq!(
+            g.cell_of(&Point2::new(-0.01, 0.39)),
+            Some(CellIdx::new(-1, 0))
+        );
+        assert_eq!(
+            g.cell_of(&Point2::new(0.4, -0.4)),
+            Some(CellIdx::new(1, -1))
+        );
         assert_eq!(g.cell_of(&Point2::new(f64::NAN, 0.0)), None);
         assert!(CellGrid::new(0.0).is_err());
         assert!(CellGrid::new(f64::INFINITY).is_err());

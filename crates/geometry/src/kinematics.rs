@@ -18,9 +18,22 @@ pub struct DiffDrive {
 impl DiffDrive {
     /// Builds the model, checking both lengths are finite and > 0.
     pub fn new(wheel_radius_m: f64, track_width_m: f64) -> Result<Self> {
-        check_param(wheel_radius_m.is_finite() && wheel_radius_m > 0.0, "wheel_radius_m", wheel_radius_m, "finite and > 0")?;
-        check_param(track_width_m.is_finite() && track_width_m > 0.0, "track_width_m", track_width_m, "finite and > 0")?;
-        Ok(Self { wheel_radius_m, track_width_m })
+        check_param(
+            wheel_radius_m.is_finite() && wheel_radius_m > 0.0,
+            "wheel_radius_m",
+            wheel_radius_m,
+            "finite and > 0",
+        )?;
+        check_param(
+            track_width_m.is_finite() && track_width_m > 0.0,
+            "track_width_m",
+            track_width_m,
+            "finite and > 0",
+        )?;
+        Ok(Self {
+            wheel_radius_m,
+            track_width_m,
+        })
     }
 
     /// Kinematic forward speed (m/s) from left and right wheel angular speeds (rad/s).
@@ -40,14 +53,21 @@ pub fn forward_speed_from_twist(linear_in_base_mps: &Vector3<f64>) -> f64 {
 }
 
 /// Forward speed (m/s) of a velocity given in odom, projected on base_link's x axis.
-pub fn forward_speed_in_odom(velocity_in_odom_mps: &Vector3<f64>, odom_from_base: &Isometry3<f64>) -> f64 {
+pub fn forward_speed_in_odom(
+    velocity_in_odom_mps: &Vector3<f64>,
+    odom_from_base: &Isometry3<f64>,
+) -> f64 {
     let fwd_in_odom = odom_from_base.rotation * Vector3::x();
     velocity_in_odom_mps.dot(&fwd_in_odom)
 }
 
 /// Forward speed (m/s) between two poses `dt_s` apart: the displacement expressed in the first
 /// pose's base_link, x component, over `dt_s`; `None` when `dt_s` is not > 0.
-pub fn forward_speed_from_poses(odom_from_base_0: &Isometry3<f64>, odom_from_base_1: &Isometry3<f64>, dt_s: f64) -> Option<f64> {
+pub fn forward_speed_from_poses(
+    odom_from_base_0: &Isometry3<f64>,
+    odom_from_base_1: &Isometry3<f64>,
+    dt_s: f64,
+) -> Option<f64> {
     if dt_s.is_nan() || dt_s <= 0.0 {
         return None;
     }
@@ -74,10 +94,17 @@ mod tests {
     #[test]
     fn vo_speed_along_forward_axis() {
         let yaw: f64 = 0.9;
-        let odom_from_base = Isometry3::from_parts(Translation3::new(1.0, 2.0, 0.0), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw));
-        let v = Vector3::new(yaw.cos(), yaw.sin(), 0.0) * 0.3 + Vector3::new(-yaw.sin(), yaw.cos(), 0.0) * 0.1;
+        let odom_from_base = Isometry3::from_parts(
+            Translation3::new(1.0, 2.0, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+        );
+        let v = Vector3::new(yaw.cos(), yaw.sin(), 0.0) * 0.3
+            + Vector3::new(-yaw.sin(), yaw.cos(), 0.0) * 0.1;
         assert!((forward_speed_in_odom(&v, &odom_from_base) - 0.3).abs() < 1e-12);
-        let step = Isometry3::from_parts(Translation3::new(0.05, 0.01, 0.0), UnitQuaternion::identity());
+        let step = Isometry3::from_parts(
+            Translation3::new(0.05, 0.01, 0.0),
+            UnitQuaternion::identity(),
+        );
         let s = forward_speed_from_poses(&odom_from_base, &(odom_from_base * step), 0.1).unwrap();
         assert!((s - 0.5).abs() < 1e-12);
         assert!(forward_speed_from_poses(&odom_from_base, &odom_from_base, 0.0).is_none());

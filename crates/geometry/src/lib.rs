@@ -19,5 +19,7 @@ pub use grid::{CellGrid, CellIdx, CellMap, DEFAULT_CELL_M};
 pub use kinematics::DiffDrive;
 pub use patch::{cell_patch, BestPatch, PatchObservation, PatchParams, PixelBox};
 pub use slip::{slip_pct, CellSlip, DropCounts, SlipMeter, SlipParams};
-pub use slope::{fit_plane_robust, level_from_body, CellPoints, CellSlope, PlaneFit, PlaneFitParams};
+pub use slope::{
+    fit_plane_robust, level_from_body, CellPoints, CellSlope, PlaneFit, PlaneFitParams,
+};
 pub use stereo::{gray_from_bytes, DisparityMap, PixelEncoding, SgmMatcher, SgmParams};

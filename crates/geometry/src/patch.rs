@@ -27,22 +27,43 @@ pub struct PatchParams {
 
 impl Default for PatchParams {
     fn default() -> Self {
-        Self { min_ahead_m: 1.0, max_ahead_m: 2.0, target_ahead_m: 1.5, min_inside_frac: 0.9, min_side_px: 8 }
+        Self {
+            min_ahead_m: 1.0,
+            max_ahead_m: 2.0,
+            target_ahead_m: 1.5,
+            min_inside_frac: 0.9,
+            min_side_px: 8,
+        }
     }
 }
 
 impl PatchParams {
     /// Checks every field, naming the offending one.
     pub fn check(&self) -> Result<()> {
-        check_param(self.min_ahead_m.is_finite() && self.min_ahead_m > 0.0, "min_ahead_m", self.min_ahead_m, "finite and > 0")?;
-        check_param(self.max_ahead_m.is_finite() && self.max_ahead_m > self.min_ahead_m, "max_ahead_m", self.max_ahead_m, "> min_ahead_m")?;
+        check_param(
+            self.min_ahead_m.is_finite() && self.min_ahead_m > 0.0,
+            "min_ahead_m",
+            self.min_ahead_m,
+            "finite and > 0",
+        )?;
+        check_param(
+            self.max_ahead_m.is_finite() && self.max_ahead_m > self.min_ahead_m,
+            "max_ahead_m",
+            self.max_ahead_m,
+            "> min_ahead_m",
+        )?;
         check_param(
             self.target_ahead_m >= self.min_ahead_m && self.target_ahead_m <= self.max_ahead_m,
             "target_ahead_m",
             self.target_ahead_m,
             "in [min_ahead_m, max_ahead_m]",
         )?;
-        check_param((0.0..=1.0).contains(&self.min_inside_frac), "min_inside_frac", self.min_inside_frac, "in [0, 1]")?;
+        check_param(
+            (0.0..=1.0).contains(&self.min_inside_frac),
+            "min_inside_frac",
+            self.min_inside_frac,
+            "in [0, 1]",
+        )?;
         Ok(())
     }
 }
@@ -102,7 +123,12 @@ pub fn cell_patch(
         return None;
     }
     let optical_from_odom = (odom_from_base * base_from_optical).inverse();
-    let (mut u0, mut v0, mut u1, mut v1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    let (mut u0, mut v0, mut u1, mut v1) = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    );
     for corner in grid.corners(cell) {
         let p = optical_from_odom.transform_point(&Point3::new(corner.x, corner.y, ground_z_m));
         let px = camera.project(&p)?;
@@ -121,11 +147,20 @@ pub fn cell_patch(
     if (cu1 - cu0) * (cv1 - cv0) < params.min_inside_frac * area {
         return None;
     }
-    let pixel_box = PixelBox { u_min: cu0.floor() as u32, v_min: cv0.floor() as u32, u_max: cu1.ceil() as u32, v_max: cv1.ceil() as u32 };
+    let pixel_box = PixelBox {
+        u_min: cu0.floor() as u32,
+        v_min: cv0.floor() as u32,
+        u_max: cu1.ceil() as u32,
+        v_max: cv1.ceil() as u32,
+    };
     if pixel_box.width() < params.min_side_px || pixel_box.height() < params.min_side_px {
         return None;
     }
-    Some(PatchObservation { cell, pixel_box, ahead_m })
+    Some(PatchObservation {
+        cell,
+        pixel_box,
+        ahead_m,
+    })
 }
 
 /// Keeps, for one cell, the observation (with its payload, e.g. the image crop) nearest the target distance.
@@ -138,7 +173,10 @@ pub struct BestPatch<T> {
 impl<T> BestPatch<T> {
     /// An empty selector aiming at `target_ahead_m` (m).
     pub fn new(target_ahead_m: f64) -> Self {
-        Self { target_ahead_m, best: None }
+        Self {
+            target_ahead_m,
+            best: None,
+        }
     }
 
     /// Offers an observation; keeps it if nearer the target than the current one (ties keep the first).
@@ -159,7 +197,9 @@ impl<T> BestPatch<T> {
     pub fn would_keep(&self, ahead_m: f64) -> bool {
         match &self.best {
             None => true,
-            Some((b, _)) => (ahead_m - self.target_ahead_m).abs() < (b.ahead_m - self.target_ahead_m).abs(),
+            Some((b, _)) => {
+                (ahead_m - self.target_ahead_m).abs() < (b.ahead_m - self.target_ahead_m).abs()
+            }
         }
     }
 
@@ -175,12 +215,18 @@ impl<T> BestPatch<T> {
 }
 
 /// base_from_optical for a camera at `position_in_base` (m) looking along base x, pitched down by `pitch_down_rad`.
-pub fn base_from_optical_looking_forward(position_in_base: nalgebra::Vector3<f64>, pitch_down_rad: f64) -> Isometry3<f64> {
+pub fn base_from_optical_looking_forward(
+    position_in_base: nalgebra::Vector3<f64>,
+    pitch_down_rad: f64,
+) -> Isometry3<f64> {
     use nalgebra::{Rotation3, Translation3, UnitQuaternion, Vector3};
     // Optical axes in base for a level camera: z_opt = x_base, x_opt = -y_base, y_opt = -z_base.
     let level = Rotation3::from_basis_unchecked(&[-Vector3::y(), -Vector3::z(), Vector3::x()]);
     let pitch = Rotation3::from_axis_angle(&Vector3::y_axis(), pitch_down_rad);
-    Isometry3::from_parts(Translation3::from(position_in_base), UnitQuaternion::from_rotation_matrix(&(pitch * level)))
+    Isometry3::from_parts(
+        Translation3::from(position_in_base),
+        UnitQuaternion::from_rotation_matrix(&(pitch * level)),
+    )
 }
 
 #[cfg(test)]
@@ -208,26 +254,72 @@ mod tests {
     fn patch_box_for_cell_ahead_and_none_outside_range() {
         let (grid, cam, base_from_optical) = setup();
         let yaw = 0.4;
-        let odom_from_base = Isometry3::from_parts(Translation3::new(3.0, -1.0, 0.0), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw));
+        let odom_from_base = Isometry3::from_parts(
+            Translation3::new(3.0, -1.0, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+        );
         // Cell 1.5 m straight ahead.
         let ahead = odom_from_base.transform_point(&Point3::new(1.5, 0.0, 0.0));
         let cell = grid.cell_of_point(&ahead).unwrap();
-        let obs = cell_patch(&grid, cell, 0.0, &odom_from_base, &base_from_optical, &cam, &PatchParams::default()).unwrap();
+        let obs = cell_patch(
+            &grid,
+            cell,
+            0.0,
+            &odom_from_base,
+            &base_from_optical,
+            &cam,
+            &PatchParams::default(),
+        )
+        .unwrap();
         assert!((obs.ahead_m - 1.5).abs() < 0.3);
         let b = obs.pixel_box;
-        assert!(b.width() > 40 && b.height() > 20 && b.u_max <= 640 && b.v_max <= 480, "{b:?}");
+        assert!(
+            b.width() > 40 && b.height() > 20 && b.u_max <= 640 && b.v_max <= 480,
+            "{b:?}"
+        );
         let cu = f64::from(b.u_min + b.u_max) / 2.0;
         assert!((cu - 320.0).abs() < 60.0, "centre column {cu}");
         // A cell 4 m ahead or behind gives nothing.
-        let far = grid.cell_of_point(&odom_from_base.transform_point(&Point3::new(4.0, 0.0, 0.0))).unwrap();
-        assert!(cell_patch(&grid, far, 0.0, &odom_from_base, &base_from_optical, &cam, &PatchParams::default()).is_none());
-        let behind = grid.cell_of_point(&odom_from_base.transform_point(&Point3::new(-1.5, 0.0, 0.0))).unwrap();
-        assert!(cell_patch(&grid, behind, 0.0, &odom_from_base, &base_from_optical, &cam, &PatchParams::default()).is_none());
+        let far = grid
+            .cell_of_point(&odom_from_base.transform_point(&Point3::new(4.0, 0.0, 0.0)))
+            .unwrap();
+        assert!(cell_patch(
+            &grid,
+            far,
+            0.0,
+            &odom_from_base,
+            &base_from_optical,
+            &cam,
+            &PatchParams::default()
+        )
+        .is_none());
+        let behind = grid
+            .cell_of_point(&odom_from_base.transform_point(&Point3::new(-1.5, 0.0, 0.0)))
+            .unwrap();
+        assert!(cell_patch(
+            &grid,
+            behind,
+            0.0,
+            &odom_from_base,
+            &base_from_optical,
+            &cam,
+            &PatchParams::default()
+        )
+        .is_none());
     }
 
     #[test]
     fn best_patch_keeps_nearest_to_target() {
-        let obs = |a: f64| PatchObservation { cell: CellIdx::new(0, 0), pixel_box: PixelBox { u_min: 0, v_min: 0, u_max: 1, v_max: 1 }, ahead_m: a };
+        let obs = |a: f64| PatchObservation {
+            cell: CellIdx::new(0, 0),
+            pixel_box: PixelBox {
+                u_min: 0,
+                v_min: 0,
+                u_max: 1,
+                v_max: 1,
+            },
+            ahead_m: a,
+        };
         let mut b = BestPatch::new(1.5);
         assert!(b.offer(obs(1.9), "a"));
         assert!(b.offer(obs(1.3), "b"));
@@ -235,7 +327,17 @@ mod tests {
         assert!(b.would_keep(1.45));
         assert!(b.offer(obs(1.45), "d"));
         assert_eq!(b.best().unwrap().1, "d");
-        assert!(PatchParams { target_ahead_m: 3.0, ..Default::default() }.check().is_err());
-        assert!(PatchParams { max_ahead_m: 0.5, ..Default::default() }.check().is_err());
+        assert!(PatchParams {
+            target_ahead_m: 3.0,
+            ..Default::default()
+        }
+        .check()
+        .is_err());
+        assert!(PatchParams {
+            max_ahead_m: 0.5,
+            ..Default::default()
+        }
+        .check()
+        .is_err());
     }
 }

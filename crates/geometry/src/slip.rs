@@ -40,17 +40,43 @@ pub struct SlipParams {
 
 impl Default for SlipParams {
     fn default() -> Self {
-        Self { min_speed_mps: 0.05, max_gap_ns: 500_000_000, min_duration_ns: 200_000_000, min_slip_pct: -100.0, max_slip_pct: 150.0 }
+        Self {
+            min_speed_mps: 0.05,
+            max_gap_ns: 500_000_000,
+            min_duration_ns: 200_000_000,
+            min_slip_pct: -100.0,
+            max_slip_pct: 150.0,
+        }
     }
 }
 
 impl SlipParams {
     /// Checks every field, naming the offending one.
     pub fn check(&self) -> Result<()> {
-        check_param(self.min_speed_mps.is_finite() && self.min_speed_mps > 0.0, "min_speed_mps", self.min_speed_mps, "finite and > 0")?;
-        check_param(self.max_gap_ns > 0, "max_gap_ns", self.max_gap_ns as f64, "> 0")?;
-        check_param(self.min_duration_ns >= 0, "min_duration_ns", self.min_duration_ns as f64, ">= 0")?;
-        check_param(self.min_slip_pct.is_finite(), "min_slip_pct", self.min_slip_pct, "finite")?;
+        check_param(
+            self.min_speed_mps.is_finite() && self.min_speed_mps > 0.0,
+            "min_speed_mps",
+            self.min_speed_mps,
+            "finite and > 0",
+        )?;
+        check_param(
+            self.max_gap_ns > 0,
+            "max_gap_ns",
+            self.max_gap_ns as f64,
+            "> 0",
+        )?;
+        check_param(
+            self.min_duration_ns >= 0,
+            "min_duration_ns",
+            self.min_duration_ns as f64,
+            ">= 0",
+        )?;
+        check_param(
+            self.min_slip_pct.is_finite(),
+            "min_slip_pct",
+            self.min_slip_pct,
+            "finite",
+        )?;
         check_param(
             self.max_slip_pct.is_finite() && self.max_slip_pct > self.min_slip_pct,
             "max_slip_pct",
@@ -165,7 +191,12 @@ impl SlipMeter {
     /// A meter with checked parameters.
     pub fn new(params: SlipParams) -> Result<Self> {
         params.check()?;
-        Ok(Self { params, last_ns: None, acc: None, drops: DropCounts::default() })
+        Ok(Self {
+            params,
+            last_ns: None,
+            acc: None,
+            drops: DropCounts::default(),
+        })
     }
 
     /// Rejection counters so far.
@@ -175,7 +206,13 @@ impl SlipMeter {
 
     /// Feeds one sample: stamp (ns), the cell base_link is in, commanded and actual forward speed
     /// (m/s). Returns the finished sample of the previous cell when the robot has left it.
-    pub fn push(&mut self, stamp_ns: i64, cell: CellIdx, v_cmd_mps: f64, v_act_mps: f64) -> Option<CellSlip> {
+    pub fn push(
+        &mut self,
+        stamp_ns: i64,
+        cell: CellIdx,
+        v_cmd_mps: f64,
+        v_act_mps: f64,
+    ) -> Option<CellSlip> {
         if !(v_cmd_mps.is_finite() && v_act_mps.is_finite()) {
             self.drops.bump(DropReason::NonFinite);
             tracing::debug!(stamp_ns, "slip: non-finite speed dropped");
@@ -196,10 +233,18 @@ impl SlipMeter {
         let mut finished = None;
         if self.acc.map(|a| a.cell) != Some(cell) {
             finished = self.finish();
-            self.acc = Some(Accum { cell, enter_ns: stamp_ns, last_ns: stamp_ns, cmd_dist: 0.0, act_dist: 0.0, dur_ns: 0, n: 0 });
+            self.acc = Some(Accum {
+                cell,
+                enter_ns: stamp_ns,
+                last_ns: stamp_ns,
+                cmd_dist: 0.0,
+                act_dist: 0.0,
+                dur_ns: 0,
+                n: 0,
+            });
         }
         if let (Some(last), Some(acc)) = (self.last_ns, self.acc.as_mut()) {
-            let dt_ns = stamp_ns - last;
+            let dt_ns = stamp_ns.saturating_sub(last);
             if acc.enter_ns == stamp_ns {
                 // Interval straddling a cell boundary: belongs to neither cell.
             } else if dt_ns > self.params.max_gap_ns {
@@ -293,7 +338,10 @@ mod tests {
         let s_b = m.finish().unwrap();
         assert!((s_b.slip_pct - 10.0).abs() < 1e-9);
         assert_eq!(s_b.n_intervals, 4);
-        assert_eq!((s_b.enter_stamp_ns, s_b.exit_stamp_ns), (1100 * MS, 1600 * MS));
+        assert_eq!(
+            (s_b.enter_stamp_ns, s_b.exit_stamp_ns),
+            (1100 * MS, 1600 * MS)
+        );
         assert_eq!(m.drops(), DropCounts::default());
     }
 
@@ -313,7 +361,16 @@ mod tests {
         m.push(1400 * MS, a, 0.4, 0.2);
         m.push(1500 * MS, a, 0.4, 0.2);
         let d = m.drops();
-        assert_eq!((d.duplicate, d.out_of_order, d.non_finite, d.low_speed, d.stale), (1, 1, 2, 2, 1));
+        assert_eq!(
+            (
+                d.duplicate,
+                d.out_of_order,
+                d.non_finite,
+                d.low_speed,
+                d.stale
+            ),
+            (1, 1, 2, 2, 1)
+        );
         let s = m.finish().unwrap();
         // Accepted intervals: 0-100 (act 0.2), 1300-1400 (0.2), 1400-1500 (0.2): slip 50 %.
         assert_eq!(s.n_intervals, 3);
@@ -342,10 +399,26 @@ mod tests {
         assert!(m.push(200 * MS, CellIdx::new(0, 1), 0.4, 0.4).is_none());
         assert_eq!(m.drops().short_cells, 1);
         let p = SlipParams::default();
-        assert!(SlipMeter::new(SlipParams { min_speed_mps: 0.0, ..p }).is_err());
+        assert!(SlipMeter::new(SlipParams {
+            min_speed_mps: 0.0,
+            ..p
+        })
+        .is_err());
         assert!(SlipMeter::new(SlipParams { max_gap_ns: 0, ..p }).is_err());
-        assert!(SlipMeter::new(SlipParams { min_duration_ns: -1, ..p }).is_err());
-        assert!(SlipMeter::new(SlipParams { max_slip_pct: -200.0, ..p }).is_err());
-        assert!(SlipMeter::new(SlipParams { min_slip_pct: f64::NAN, ..p }).is_err());
+        assert!(SlipMeter::new(SlipParams {
+            min_duration_ns: -1,
+            ..p
+        })
+        .is_err());
+        assert!(SlipMeter::new(SlipParams {
+            max_slip_pct: -200.0,
+            ..p
+        })
+        .is_err());
+        assert!(SlipMeter::new(SlipParams {
+            min_slip_pct: f64::NAN,
+            ..p
+        })
+        .is_err());
     }
 }

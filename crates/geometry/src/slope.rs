@@ -64,11 +64,26 @@ impl Default for PlaneFitParams {
 impl PlaneFitParams {
     /// Checks every field, naming the offending one.
     pub fn check(&self) -> Result<()> {
-        check_param(self.min_points >= 3, "min_points", self.min_points as f64, ">= 3")?;
+        check_param(
+            self.min_points >= 3,
+            "min_points",
+            self.min_points as f64,
+            ">= 3",
+        )?;
         check_param(self.max_rms_m > 0.0, "max_rms_m", self.max_rms_m, "> 0")?;
         check_param(self.tukey_c > 0.0, "tukey_c", self.tukey_c, "> 0")?;
-        check_param(self.inlier_sigmas > 0.0, "inlier_sigmas", self.inlier_sigmas, "> 0")?;
-        check_param(self.min_sigma_m > 0.0, "min_sigma_m", self.min_sigma_m, "> 0")?;
+        check_param(
+            self.inlier_sigmas > 0.0,
+            "inlier_sigmas",
+            self.inlier_sigmas,
+            "> 0",
+        )?;
+        check_param(
+            self.min_sigma_m > 0.0,
+            "min_sigma_m",
+            self.min_sigma_m,
+            "> 0",
+        )?;
         check_param(
             (0.0..=1.0).contains(&self.min_inlier_frac),
             "min_inlier_frac",
@@ -97,7 +112,10 @@ pub struct PlaneFit {
 impl PlaneFit {
     /// Height gradient (dz/dx, dz/dy) of the plane (m/m).
     pub fn gradient(&self) -> Vector2<f64> {
-        Vector2::new(-self.normal.x / self.normal.z, -self.normal.y / self.normal.z)
+        Vector2::new(
+            -self.normal.x / self.normal.z,
+            -self.normal.y / self.normal.z,
+        )
     }
 
     /// Total tilt of the plane from horizontal (deg).
@@ -111,7 +129,10 @@ impl PlaneFit {
         let g = self.gradient();
         let fwd = Vector2::new(heading_rad.cos(), heading_rad.sin());
         let left = Vector2::new(-heading_rad.sin(), heading_rad.cos());
-        (g.dot(&fwd).atan().to_degrees(), g.dot(&left).atan().to_degrees())
+        (
+            g.dot(&fwd).atan().to_degrees(),
+            g.dot(&left).atan().to_degrees(),
+        )
     }
 }
 
@@ -172,7 +193,10 @@ fn median(v: &mut [f64]) -> f64 {
 /// let (lon, lat) = fit.slopes_deg(0.0);
 /// assert!((lon - 0.1f64.atan().to_degrees()).abs() < 1e-6 && lat.abs() < 1e-6);
 /// ```
-pub fn fit_plane_robust(points_in_level: &[Point3<f64>], params: &PlaneFitParams) -> Result<PlaneFit> {
+pub fn fit_plane_robust(
+    points_in_level: &[Point3<f64>],
+    params: &PlaneFitParams,
+) -> Result<PlaneFit> {
     params.check()?;
     let pts: Vec<Point3<f64>> = points_in_level
         .iter()
@@ -180,14 +204,18 @@ pub fn fit_plane_robust(points_in_level: &[Point3<f64>], params: &PlaneFitParams
         .copied()
         .collect();
     if pts.len() < params.min_points.max(3) {
-        return Err(GeometryError::NotEnoughPoints { got: pts.len(), needed: params.min_points.max(3) });
+        return Err(GeometryError::NotEnoughPoints {
+            got: pts.len(),
+            needed: params.min_points.max(3),
+        });
     }
     let n = pts.len();
     // Initial fit: ordinary TLS, then a median-based re-centring, so a minority of outliers
     // cannot drag the start too far.
     let mut w = vec![1.0; n];
-    let (mut normal, mut centroid) =
-        weighted_plane(&pts, &w).ok_or(GeometryError::DegenerateFit("collinear or coincident points"))?;
+    let (mut normal, mut centroid) = weighted_plane(&pts, &w).ok_or(
+        GeometryError::DegenerateFit("collinear or coincident points"),
+    )?;
     let mut res = vec![0.0; n];
     let mut abs_buf = vec![0.0; n];
     for iter in 0..params.iterations {
@@ -197,11 +225,19 @@ pub fn fit_plane_robust(points_in_level: &[Point3<f64>], params: &PlaneFitParams
         abs_buf.iter_mut().zip(&res).for_each(|(a, r)| *a = r.abs());
         let sigma = (1.4826 * median(&mut abs_buf)).max(params.min_sigma_m);
         // Start wide (3x c) and tighten, which avoids locking onto a wrong start.
-        let scale = if iter < 3 { 3.0 - iter as f64 * 2.0 / 3.0 } else { 1.0 };
+        let scale = if iter < 3 {
+            3.0 - iter as f64 * 2.0 / 3.0
+        } else {
+            1.0
+        };
         let c = params.tukey_c * sigma * scale;
         for (wi, r) in w.iter_mut().zip(&res) {
             let u = r / c;
-            *wi = if u.abs() < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 };
+            *wi = if u.abs() < 1.0 {
+                (1.0 - u * u).powi(2)
+            } else {
+                0.0
+            };
         }
         match weighted_plane(&pts, &w) {
             Some((nn, cc)) => {
@@ -222,7 +258,10 @@ pub fn fit_plane_robust(points_in_level: &[Point3<f64>], params: &PlaneFitParams
     abs_buf.iter_mut().zip(&res).for_each(|(a, r)| *a = r.abs());
     let sigma = (1.4826 * median(&mut abs_buf)).max(params.min_sigma_m);
     let thr = params.inlier_sigmas * sigma;
-    let inlier_w: Vec<f64> = res.iter().map(|r| if r.abs() <= thr { 1.0 } else { 0.0 }).collect();
+    let inlier_w: Vec<f64> = res
+        .iter()
+        .map(|r| if r.abs() <= thr { 1.0 } else { 0.0 })
+        .collect();
     let n_inliers = inlier_w.iter().filter(|w| **w > 0.0).count();
     if n_inliers >= 3 {
         if let Some((nn, cc)) = weighted_plane(&pts, &inlier_w) {
@@ -236,11 +275,23 @@ pub fn fit_plane_robust(points_in_level: &[Point3<f64>], params: &PlaneFitParams
             ss += normal.dot(&(p - centroid)).powi(2);
         }
     }
-    let rms_residual_m = if n_inliers > 0 { (ss / n_inliers as f64).sqrt() } else { f64::INFINITY };
+    let rms_residual_m = if n_inliers > 0 {
+        (ss / n_inliers as f64).sqrt()
+    } else {
+        f64::INFINITY
+    };
     if normal.z.is_nan() || normal.z <= 1e-3 {
-        return Err(GeometryError::DegenerateFit("plane is vertical in the levelled frame"));
+        return Err(GeometryError::DegenerateFit(
+            "plane is vertical in the levelled frame",
+        ));
     }
-    Ok(PlaneFit { normal, centroid, n_points: n, n_inliers, rms_residual_m })
+    Ok(PlaneFit {
+        normal,
+        centroid,
+        n_points: n,
+        n_inliers,
+        rms_residual_m,
+    })
 }
 
 /// Slope measurement of one cell, with its quality.
@@ -276,10 +327,14 @@ pub fn slope_sample(
     }
     let fit = match fit_plane_robust(points_in_level, params) {
         Ok(f) => f,
-        Err(GeometryError::NotEnoughPoints { .. }) | Err(GeometryError::DegenerateFit(_)) => return Ok(None),
+        Err(GeometryError::NotEnoughPoints { .. }) | Err(GeometryError::DegenerateFit(_)) => {
+            return Ok(None)
+        }
         Err(e) => return Err(e),
     };
-    if fit.rms_residual_m > params.max_rms_m || (fit.n_inliers as f64) < params.min_inlier_frac * fit.n_points as f64 {
+    if fit.rms_residual_m > params.max_rms_m
+        || (fit.n_inliers as f64) < params.min_inlier_frac * fit.n_points as f64
+    {
         return Ok(None);
     }
     let (longitudinal_deg, lateral_deg) = fit.slopes_deg(heading_rad);
@@ -307,8 +362,17 @@ pub struct CellPoints {
 impl CellPoints {
     /// Wraps a cell map, keeping at most `max_points_per_cell` (> 0) points per cell.
     pub fn new(map: CellMap<Vec<Point3<f64>>>, max_points_per_cell: usize) -> Result<Self> {
-        check_param(max_points_per_cell > 0, "max_points_per_cell", max_points_per_cell as f64, "> 0")?;
-        Ok(Self { map, max_points_per_cell, counters: Default::default() })
+        check_param(
+            max_points_per_cell > 0,
+            "max_points_per_cell",
+            max_points_per_cell as f64,
+            "> 0",
+        )?;
+        Ok(Self {
+            map,
+            max_points_per_cell,
+            counters: Default::default(),
+        })
     }
 
     /// Adds points in the levelled odom frame (m); points outside the window or non-finite are
@@ -321,8 +385,12 @@ impl CellPoints {
             if !p.coords.iter().all(|c| c.is_finite()) {
                 continue;
             }
-            let Some(idx) = grid.cell_of_point(p) else { continue };
-            let Some(v) = self.map.get_or_insert_with(idx, Vec::new) else { continue };
+            let Some(idx) = grid.cell_of_point(p) else {
+                continue;
+            };
+            let Some(v) = self.map.get_or_insert_with(idx, Vec::new) else {
+                continue;
+            };
             if v.len() < cap {
                 v.push(*p);
             } else {
@@ -356,7 +424,12 @@ impl CellPoints {
     }
 
     /// Slope sample of a cell along `heading_rad` (see [`slope_sample`]).
-    pub fn slope(&self, cell: CellIdx, heading_rad: f64, params: &PlaneFitParams) -> Result<Option<CellSlope>> {
+    pub fn slope(
+        &self,
+        cell: CellIdx,
+        heading_rad: f64,
+        params: &PlaneFitParams,
+    ) -> Result<Option<CellSlope>> {
         slope_sample(cell, &self.neighbourhood(cell), heading_rad, params)
     }
 }
@@ -371,7 +444,13 @@ mod tests {
     use rand_distr::{Distribution, Normal};
 
     /// Points on a plane rising `slope_deg` along `uphill_rad`, noisy (sigma m), over a 1.2 m square.
-    fn plane_points(slope_deg: f64, uphill_rad: f64, sigma: f64, n: usize, seed: u64) -> Vec<Point3<f64>> {
+    fn plane_points(
+        slope_deg: f64,
+        uphill_rad: f64,
+        sigma: f64,
+        n: usize,
+        seed: u64,
+    ) -> Vec<Point3<f64>> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let noise = Normal::new(0.0, sigma).unwrap();
         let g = slope_deg.to_radians().tan();
@@ -380,15 +459,24 @@ mod tests {
                 let x: f64 = rng.gen_range(-0.6..0.6);
                 let y: f64 = rng.gen_range(-0.6..0.6);
                 let z = g * (x * uphill_rad.cos() + y * uphill_rad.sin()) + 0.3;
-                Point3::new(x + noise.sample(&mut rng), y + noise.sample(&mut rng), z + noise.sample(&mut rng))
+                Point3::new(
+                    x + noise.sample(&mut rng),
+                    y + noise.sample(&mut rng),
+                    z + noise.sample(&mut rng),
+                )
             })
             .collect()
     }
 
     #[test]
     fn noisy_plane_slope_within_0_3_deg() {
-        for (k, (slope, uphill, heading)) in
-            [(10.0, 0.3, 0.3), (5.0, 1.0, 1.0 + std::f64::consts::PI), (20.0, -2.0, -2.0 + 0.5)].iter().enumerate()
+        for (k, (slope, uphill, heading)) in [
+            (10.0, 0.3, 0.3),
+            (5.0, 1.0, 1.0 + std::f64::consts::PI),
+            (20.0, -2.0, -2.0 + 0.5),
+        ]
+        .iter()
+        .enumerate()
         {
             let pts = plane_points(*slope, *uphill, 0.01, 400, k as u64);
             let fit = fit_plane_robust(&pts, &PlaneFitParams::default()).unwrap();
@@ -397,12 +485,22 @@ mod tests {
             let d = heading - uphill;
             let lon_true = (g * d.cos()).atan().to_degrees();
             let lat_true = (-g * d.sin()).atan().to_degrees();
-            assert!((lon - lon_true).abs() < 0.3, "case {k}: lon {lon} vs {lon_true}");
-            assert!((lat - lat_true).abs() < 0.3, "case {k}: lat {lat} vs {lat_true}");
+            assert!(
+                (lon - lon_true).abs() < 0.3,
+                "case {k}: lon {lon} vs {lon_true}"
+            );
+            assert!(
+                (lat - lat_true).abs() < 0.3,
+                "case {k}: lat {lat} vs {lat_true}"
+            );
             assert!((fit.tilt_deg() - slope).abs() < 0.3);
         }
         // Downhill travel gives a negative longitudinal slope.
-        let fit = fit_plane_robust(&plane_points(8.0, 0.0, 0.005, 300, 9), &PlaneFitParams::default()).unwrap();
+        let fit = fit_plane_robust(
+            &plane_points(8.0, 0.0, 0.005, 300, 9),
+            &PlaneFitParams::default(),
+        )
+        .unwrap();
         assert!(fit.slopes_deg(std::f64::consts::PI).0 < -7.7);
     }
 
@@ -410,7 +508,10 @@ mod tests {
     fn ten_percent_outliers_move_slope_less_than_half_degree() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let clean = plane_points(12.0, 0.7, 0.01, 450, 4);
-        let base = fit_plane_robust(&clean, &PlaneFitParams::default()).unwrap().slopes_deg(0.7).0;
+        let base = fit_plane_robust(&clean, &PlaneFitParams::default())
+            .unwrap()
+            .slopes_deg(0.7)
+            .0;
         let mut pts = clean.clone();
         for _ in 0..50 {
             // Spurious stereo points 0.2-0.8 m above the ground on one side (a bush, mismatches).
@@ -424,44 +525,86 @@ mod tests {
         assert!((lon - 12.0).abs() < 0.5);
         // A plain least-squares fit is visibly worse, so the test can fail.
         let naive = weighted_plane(&pts, &vec![1.0; pts.len()]).unwrap();
-        let naive_fit = PlaneFit { normal: naive.0, centroid: naive.1, n_points: 0, n_inliers: 0, rms_residual_m: 0.0 };
+        let naive_fit = PlaneFit {
+            normal: naive.0,
+            centroid: naive.1,
+            n_points: 0,
+            n_inliers: 0,
+            rms_residual_m: 0.0,
+        };
         assert!((naive_fit.slopes_deg(0.7).0 - 12.0).abs() > 1.0);
     }
 
     #[test]
     fn tilted_imu_is_levelled() {
         // Flat ground seen from a body rolled 7 deg and pitched -9 deg, yawed 40 deg.
-        let world_from_body = UnitQuaternion::from_euler_angles(7f64.to_radians(), -9f64.to_radians(), 0.7);
+        let world_from_body =
+            UnitQuaternion::from_euler_angles(7f64.to_radians(), -9f64.to_radians(), 0.7);
         let flat = plane_points(0.0, 0.0, 0.005, 300, 11);
         let body_from_world = world_from_body.inverse();
         let level_from_body = level_from_body(&world_from_body);
-        let levelled: Vec<_> = flat.iter().map(|p| level_from_body * (body_from_world * p)).collect();
+        let levelled: Vec<_> = flat
+            .iter()
+            .map(|p| level_from_body * (body_from_world * p))
+            .collect();
         let fit = fit_plane_robust(&levelled, &PlaneFitParams::default()).unwrap();
         assert!(fit.tilt_deg() < 0.3, "tilt {}", fit.tilt_deg());
         // Without levelling, the body-frame points look tilted by ~11 deg.
         let raw: Vec<_> = flat.iter().map(|p| body_from_world * p).collect();
-        assert!(fit_plane_robust(&raw, &PlaneFitParams::default()).unwrap().tilt_deg() > 10.0);
+        assert!(
+            fit_plane_robust(&raw, &PlaneFitParams::default())
+                .unwrap()
+                .tilt_deg()
+                > 10.0
+        );
         assert!((heading_rad(&world_from_body) - 0.7).abs() < 0.1);
         let (r, p, y) = level_from_body.euler_angles();
-        assert!((r - 7f64.to_radians()).abs() < 1e-9 && (p + 9f64.to_radians()).abs() < 1e-9 && y.abs() < 1e-9);
+        assert!(
+            (r - 7f64.to_radians()).abs() < 1e-9
+                && (p + 9f64.to_radians()).abs() < 1e-9
+                && y.abs() < 1e-9
+        );
     }
 
     #[test]
     fn poor_cells_give_no_sample() {
         let p = PlaneFitParams::default();
         let few = plane_points(5.0, 0.0, 0.01, 10, 1);
-        assert!(slope_sample(CellIdx::new(0, 0), &few, 0.0, &p).unwrap().is_none());
+        assert!(slope_sample(CellIdx::new(0, 0), &few, 0.0, &p)
+            .unwrap()
+            .is_none());
         let rough = plane_points(5.0, 0.0, 0.2, 300, 1);
-        assert!(slope_sample(CellIdx::new(0, 0), &rough, 0.0, &p).unwrap().is_none());
+        assert!(slope_sample(CellIdx::new(0, 0), &rough, 0.0, &p)
+            .unwrap()
+            .is_none());
         let good = plane_points(5.0, 0.0, 0.01, 300, 1);
-        let s = slope_sample(CellIdx::new(0, 0), &good, 0.0, &p).unwrap().unwrap();
+        let s = slope_sample(CellIdx::new(0, 0), &good, 0.0, &p)
+            .unwrap()
+            .unwrap();
         assert!((s.longitudinal_deg - 5.0).abs() < 0.3);
         assert!(slope_sample(CellIdx::new(0, 0), &good, f64::NAN, &p).is_err());
         assert!(fit_plane_robust(&good, &PlaneFitParams { min_points: 2, ..p }).is_err());
-        assert!(fit_plane_robust(&good, &PlaneFitParams { max_rms_m: 0.0, ..p }).is_err());
-        assert!(fit_plane_robust(&good, &PlaneFitParams { min_inlier_frac: 2.0, ..p }).is_err());
+        assert!(fit_plane_robust(
+            &good,
+            &PlaneFitParams {
+                max_rms_m: 0.0,
+                ..p
+            }
+        )
+        .is_err());
+        assert!(fit_plane_robust(
+            &good,
+            &PlaneFitParams {
+                min_inlier_frac: 2.0,
+                ..p
+            }
+        )
+        .is_err());
         let line: Vec<_> = (0..50).map(|i| Point3::new(i as f64, 0.0, 0.0)).collect();
-        assert!(matches!(fit_plane_robust(&line, &p), Err(GeometryError::DegenerateFit(_))));
+        assert!(matches!(
+            fit_plane_robust(&line, &p),
+            Err(GeometryError::DegenerateFit(_))
+        ));
     }
 
     #[test]
@@ -470,10 +613,16 @@ mod tests {
         let map = CellMap::new(grid, 4.0).unwrap();
         let mut cp = CellPoints::new(map, 200).unwrap();
         cp.recentre(&Point2::new(0.0, 0.0));
-        let pts: Vec<_> = plane_points(6.0, 0.0, 0.005, 2000, 2).into_iter().map(|p| p + Vector3::new(0.2, 0.2, 0.0)).collect();
+        let pts: Vec<_> = plane_points(6.0, 0.0, 0.005, 2000, 2)
+            .into_iter()
+            .map(|p| p + Vector3::new(0.2, 0.2, 0.0))
+            .collect();
         assert_eq!(cp.add(&pts), 2000);
         assert!(cp.map.iter().all(|(_, v)| v.len() <= 200));
-        let s = cp.slope(CellIdx::new(0, 0), 0.0, &PlaneFitParams::default()).unwrap().unwrap();
+        let s = cp
+            .slope(CellIdx::new(0, 0), 0.0, &PlaneFitParams::default())
+            .unwrap()
+            .unwrap();
         assert!((s.longitudinal_deg - 6.0).abs() < 0.3, "{s:?}");
         assert!(cp.recentre(&Point2::new(100.0, 0.0)) > 0);
         assert!(cp.neighbourhood(CellIdx::new(0, 0)).is_empty());

@@ -41,7 +41,8 @@ impl Texture {
         let (x0, y0) = (x.floor() as usize, y.floor() as usize);
         let (fx, fy) = (x - x0 as f64, y - y0 as f64);
         let at = |xx: usize, yy: usize| self.v[yy * self.w + xx];
-        (1.0 - fy) * ((1.0 - fx) * at(x0, y0) + fx * at(x0 + 1, y0)) + fy * ((1.0 - fx) * at(x0, y0 + 1) + fx * at(x0 + 1, y0 + 1))
+        (1.0 - fy) * ((1.0 - fx) * at(x0, y0) + fx * at(x0 + 1, y0))
+            + fy * ((1.0 - fx) * at(x0, y0 + 1) + fx * at(x0 + 1, y0 + 1))
     }
 }
 
@@ -54,9 +55,14 @@ fn synthetic_plane_median_disparity_error_below_quarter_pixel() {
     let true_d = rig.disparity_px(depth_m).unwrap(); // 14.4 px
     let tex = Texture::new(7);
     let scale = 1.7; // texture px per image px
-    let left = GrayImage::from_fn(320, 240, |x, y| Luma([(255.0 * tex.sample(x as f64 * scale + 100.0, y as f64 * scale + 50.0)) as u8]));
+    let left = GrayImage::from_fn(320, 240, |x, y| {
+        Luma([(255.0 * tex.sample(x as f64 * scale + 100.0, y as f64 * scale + 50.0)) as u8])
+    });
     let right = GrayImage::from_fn(320, 240, |x, y| {
-        Luma([(255.0 * tex.sample((x as f64 + true_d) * scale + 100.0, y as f64 * scale + 50.0)) as u8])
+        Luma([
+            (255.0 * tex.sample((x as f64 + true_d) * scale + 100.0, y as f64 * scale + 50.0))
+                as u8,
+        ])
     });
     let mut m = SgmMatcher::new(SgmParams::default().num_disparities(32)).unwrap();
     let disp = m.compute(&left, &right).unwrap();
@@ -68,7 +74,11 @@ fn synthetic_plane_median_disparity_error_below_quarter_pixel() {
             }
         }
     }
-    assert!(errs.len() > 270 * 220 * 9 / 10, "density too low: {}", errs.len());
+    assert!(
+        errs.len() > 270 * 220 * 9 / 10,
+        "density too low: {}",
+        errs.len()
+    );
     errs.sort_by(f64::total_cmp);
     let median = errs[errs.len() / 2];
     assert!(median < 0.25, "median disparity error {median} px");
@@ -76,7 +86,11 @@ fn synthetic_plane_median_disparity_error_below_quarter_pixel() {
     let pts = rig.reproject_map(&disp, 4, 10.0);
     let mut z: Vec<f64> = pts.iter().map(|p| p.z).collect();
     z.sort_by(f64::total_cmp);
-    assert!((z[z.len() / 2] - depth_m).abs() < 0.05, "median depth {}", z[z.len() / 2]);
+    assert!(
+        (z[z.len() / 2] - depth_m).abs() < 0.05,
+        "median depth {}",
+        z[z.len() / 2]
+    );
 }
 
 #[test]
@@ -98,26 +112,35 @@ fn rgb_input_matches_mono_input() {
     let rg = gray_from_bytes(&r, 128, 64, 128 * 3, PixelEncoding::Rgb8).unwrap();
     let mut m = SgmMatcher::new(SgmParams::default().num_disparities(16).paths(4)).unwrap();
     let d = m.compute(&lg, &rg).unwrap();
-    let ok = (30..120).filter(|&u| d.get(u, 32).is_some_and(|v| (v - 6.0).abs() < 0.5)).count();
+    let ok = (30..120)
+        .filter(|&u| d.get(u, 32).is_some_and(|v| (v - 6.0).abs() < 0.5))
+        .count();
     assert!(ok > 80, "{ok} of 90 pixels at 6 px");
 }
 
 #[test]
 fn middlebury_motorcycle_bad2_below_measured_threshold() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/stereo/middlebury2014_motorcycle_quarter");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/stereo/middlebury2014_motorcycle_quarter");
     if !dir.join("disp0GT.pfm").exists() {
         eprintln!("skipping: {} not found", dir.display());
         return;
     }
-    let left = image::open(dir.join("motorcycle_left.png")).unwrap().to_luma8();
-    let right = image::open(dir.join("motorcycle_right.png")).unwrap().to_luma8();
+    let left = image::open(dir.join("motorcycle_left.png"))
+        .unwrap()
+        .to_luma8();
+    let right = image::open(dir.join("motorcycle_right.png"))
+        .unwrap()
+        .to_luma8();
     let gt = pfm::decode_disparity(&std::fs::read(dir.join("disp0GT.pfm")).unwrap()).unwrap();
     let mut m = SgmMatcher::new(SgmParams::default()).unwrap();
     let disp = m.compute(&left, &right).unwrap();
     let r = metrics::evaluate(&disp, &gt).unwrap();
     eprintln!("motorcycle: {r:?}");
-    // Measured with the defaults (8 paths, census 9x7, P1 10, P2 120, 64 disparities):
-    // bad-2.0 14.65 %, density 89.8 % (2026-12-12). Thresholds leave ~1 point of margin.
+    // Measured with the defaults (4 paths, census 9x7, P1 10, P2 120, 64 disparities):
+    // bad-2.0 14.79 %, density 89.31 %, avg err 0.877 px with image::to_luma8 grey (the CLI BT.601
+    // grey gives 14.69 %; 8 paths 14.64 %),
+    // 2026-12-12, `slipmap bench stereo`. Thresholds leave ~1 point of margin.
     assert!(r.bad_2_pct < 15.7, "bad-2.0 {:.2} %", r.bad_2_pct);
     assert!(r.density_pct > 88.0, "density {:.2} %", r.density_pct);
     assert!(r.avg_err_px < 1.1, "avg err {:.3} px", r.avg_err_px);

@@ -2,6 +2,7 @@
 //! convergence test) from a fixed initialisation (terciles of f0), as shared/ref/time_em.py
 //! times the Python reference; N = 1e3, 1e4, 1e5, 1e6 samples of the paper's Sec. II-D
 //! simulation. The anchor (Python) runs in `slipmap bench em`, which prints the ratio.
+#![allow(clippy::unwrap_used, missing_docs)]
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use slipmap_learn::em::{bench_em_fixed_iters, simulate_table1, tercile_labels};

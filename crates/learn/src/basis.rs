@@ -58,7 +58,11 @@ pub struct SlopeScaling {
 
 impl Default for SlopeScaling {
     fn default() -> Self {
-        SlopeScaling { offset_deg: 10.0, scale_deg: 30.0, u_min: 1e-3 }
+        SlopeScaling {
+            offset_deg: 10.0,
+            scale_deg: 30.0,
+            u_min: 1e-3,
+        }
     }
 }
 
@@ -89,7 +93,13 @@ impl Basis {
     /// The paper's basis `{u, u^2, e^u, log u, tanh u, 1}` with `u = max((y + 10)/30, 1e-3)`.
     pub fn paper() -> Self {
         Basis {
-            functions: vec![BasisFn::Linear, BasisFn::Square, BasisFn::Exp, BasisFn::Log, BasisFn::Tanh],
+            functions: vec![
+                BasisFn::Linear,
+                BasisFn::Square,
+                BasisFn::Exp,
+                BasisFn::Log,
+                BasisFn::Tanh,
+            ],
             scaling: SlopeScaling::default(),
         }
     }
@@ -131,13 +141,25 @@ impl Basis {
         }
         let s = &self.scaling;
         if !(s.scale_deg.is_finite() && s.scale_deg > 0.0) {
-            return Err(ParamError::OutOfRange { field: "basis.scaling.scale_deg", value: s.scale_deg.to_string(), rule: "finite and > 0" });
+            return Err(ParamError::OutOfRange {
+                field: "basis.scaling.scale_deg",
+                value: s.scale_deg.to_string(),
+                rule: "finite and > 0",
+            });
         }
         if !s.offset_deg.is_finite() {
-            return Err(ParamError::OutOfRange { field: "basis.scaling.offset_deg", value: s.offset_deg.to_string(), rule: "finite" });
+            return Err(ParamError::OutOfRange {
+                field: "basis.scaling.offset_deg",
+                value: s.offset_deg.to_string(),
+                rule: "finite",
+            });
         }
         if !(s.u_min.is_finite() && s.u_min > 0.0) {
-            return Err(ParamError::OutOfRange { field: "basis.scaling.u_min", value: s.u_min.to_string(), rule: "finite and > 0" });
+            return Err(ParamError::OutOfRange {
+                field: "basis.scaling.u_min",
+                value: s.u_min.to_string(),
+                rule: "finite and > 0",
+            });
         }
         Ok(())
     }

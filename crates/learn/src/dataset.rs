@@ -29,16 +29,26 @@ pub struct SlipDataset {
 
 fn check_finite(what: &'static str, v: &[f64], per: usize) -> Result<()> {
     match v.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(LearnError::NonFinite { what, index: i / per.max(1) }),
+        Some(i) => Err(LearnError::NonFinite {
+            what,
+            index: i / per.max(1),
+        }),
         None => Ok(()),
     }
 }
 
 impl SlipDataset {
     /// Builds a data set from columns: `features` row-major (`n * n_features` values), slopes (deg), slips (%).
-    pub fn new(n_features: usize, features: Vec<f64>, slope_deg: Vec<f64>, slip_pct: Vec<f64>) -> Result<Self> {
+    pub fn new(
+        n_features: usize,
+        features: Vec<f64>,
+        slope_deg: Vec<f64>,
+        slip_pct: Vec<f64>,
+    ) -> Result<Self> {
         if n_features == 0 {
-            return Err(LearnError::Shape { what: "n_features must be at least 1".into() });
+            return Err(LearnError::Shape {
+                what: "n_features must be at least 1".into(),
+            });
         }
         let n = slope_deg.len();
         if slip_pct.len() != n || features.len() != n * n_features {
@@ -55,18 +65,29 @@ impl SlipDataset {
         check_finite("features", &features, n_features)?;
         check_finite("slope_deg", &slope_deg, 1)?;
         check_finite("slip_pct", &slip_pct, 1)?;
-        Ok(SlipDataset { n_features, features, slope_deg, slip_pct, labels: None })
+        Ok(SlipDataset {
+            n_features,
+            features,
+            slope_deg,
+            slip_pct,
+            labels: None,
+        })
     }
 
     /// An empty data set for samples with `n_features` features (fill it with [`SlipDataset::push`]).
     pub fn empty(n_features: usize) -> Self {
-        SlipDataset { n_features, ..Default::default() }
+        SlipDataset {
+            n_features,
+            ..Default::default()
+        }
     }
 
     /// Attaches true class labels (one per sample).
     pub fn with_labels(mut self, labels: Vec<usize>) -> Result<Self> {
         if labels.len() != self.len() {
-            return Err(LearnError::Shape { what: format!("{} labels for {} samples", labels.len(), self.len()) });
+            return Err(LearnError::Shape {
+                what: format!("{} labels for {} samples", labels.len(), self.len()),
+            });
         }
         self.labels = Some(labels);
         Ok(self)
@@ -74,7 +95,10 @@ impl SlipDataset {
 
     /// Builds a data set from samples; labels are kept only if every sample has one.
     pub fn from_samples(samples: &[SlipSample]) -> Result<Self> {
-        let d = samples.first().map(|s| s.features.len()).ok_or(LearnError::EmptyDataset)?;
+        let d = samples
+            .first()
+            .map(|s| s.features.len())
+            .ok_or(LearnError::EmptyDataset)?;
         let mut ds = SlipDataset::empty(d);
         for s in samples {
             ds.push(s)?;
@@ -88,15 +112,29 @@ impl SlipDataset {
             self.n_features = sample.features.len();
         }
         if sample.features.len() != self.n_features || self.n_features == 0 {
-            return Err(LearnError::FeatureDim { expected: self.n_features, got: sample.features.len() });
+            return Err(LearnError::FeatureDim {
+                expected: self.n_features,
+                got: sample.features.len(),
+            });
         }
         let index = self.len();
-        check_finite("features", &sample.features, self.n_features).map_err(|_| LearnError::NonFinite { what: "features", index })?;
+        check_finite("features", &sample.features, self.n_features).map_err(|_| {
+            LearnError::NonFinite {
+                what: "features",
+                index,
+            }
+        })?;
         if !sample.slope_deg.is_finite() {
-            return Err(LearnError::NonFinite { what: "slope_deg", index });
+            return Err(LearnError::NonFinite {
+                what: "slope_deg",
+                index,
+            });
         }
         if !sample.slip_pct.is_finite() {
-            return Err(LearnError::NonFinite { what: "slip_pct", index });
+            return Err(LearnError::NonFinite {
+                what: "slip_pct",
+                index,
+            });
         }
         match (&mut self.labels, sample.label) {
             (Some(l), Some(v)) => l.push(v),

@@ -5,9 +5,13 @@
 //! Per iteration one fused pass over the samples evaluates the E-step of the current model
 //! (log domain, log-sum-exp) and accumulates the sufficient statistics of the M-step
 //! (weighted sums of x, x x^T, G G^T, G z, z^2 per class), so an iteration costs one read of
-//! the data (struct of arrays, precomputed design rows). The pass is split into FIXED chunks of
-//! [`CHUNK`] samples processed by rayon and reduced in chunk order, so results do not depend on
-//! the number of threads. Memory: O(N d + N p) for the data, O(N/CHUNK) for partial sums.
+//! the data (struct of arrays, precomputed design columns). The pass is split into FIXED chunks
+//! of [`CHUNK`] samples processed by rayon and reduced in chunk order, so results do not depend
+//! on the number of threads. Within a chunk the soft passes work on blocks of 64 samples: class
+//! log-likelihoods, log-sum-exp (a branch-free exp accurate to a few ulp) and the monomial columns
+//! are computed column-wise, and the weighted sums run as small register-tiled products into
+//! fixed-width lane accumulators, so LLVM vectorises them without fast-math and the summation
+//! order is fixed. Memory: O(N d + N p) for the data, O(N/CHUNK) for partial sums.
 //!
 //! M-step (matching shared/ref/em_ref.py): `N_j = sum_i L_ij + 1e-10`, `pi_j = N_j / N`,
 //! weighted mean and covariance `+ cov_reg I`; `theta_j = (G^T W_j G + lambda_j I)^-1 G^T W_j z`
@@ -15,6 +19,9 @@
 //! `sigma_j^2 = max(sum_i L_ij r_ij^2 / N_j, var_floor)`. With the outlier component each
 //! class's slip likelihood is `(1 - eps) N(z; G theta_j, sigma_j^2) + eps / (z_max - z_min)`,
 //! and the slip statistics are weighted by the posterior inlier probability.
+
+// Index loops mirror the matrix formulas of the numeric kernels.
+#![allow(clippy::needless_range_loop)]
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -44,6 +51,10 @@ pub(crate) struct Prepared {
     shift: Vec<f64>,
     g: Vec<f64>,
     z: Vec<f64>,
+    /// Feature columns: feature `a` of sample `i` at `xc[a * n + i]`.
+    xc: Vec<f64>,
+    /// Design columns: coefficient `a` of sample `i` at `gc[a * n + i]`.
+    gc: Vec<f64>,
     log_uniform: f64,
     slip_min_pct: f64,
     slip_max_pct: f64,
@@ -57,7 +68,9 @@ impl Prepared {
             return Err(LearnError::EmptyDataset);
         }
         if d == 0 || d > MAX_FEATURES {
-            return Err(LearnError::Shape { what: format!("{d} features per sample; supported 1..={MAX_FEATURES}") });
+            return Err(LearnError::Shape {
+                what: format!("{d} features per sample; supported 1..={MAX_FEATURES}"),
+            });
         }
         let p = basis.n_coefs();
         let mut shift = vec![0.0; d];
@@ -67,16 +80,49 @@ impl Prepared {
             }
         }
         shift.iter_mut().for_each(|s| *s /= n as f64);
-        let x: Vec<f64> = ds.features().chunks_exact(d).flat_map(|r| r.iter().zip(&shift).map(|(v, s)| v - s)).collect();
+        let x: Vec<f64> = ds
+            .features()
+            .chunks_exact(d)
+            .flat_map(|r| r.iter().zip(&shift).map(|(v, s)| v - s))
+            .collect();
         let mut g = vec![0.0; n * p];
         for (row, y) in g.chunks_exact_mut(p).zip(ds.slope_deg()) {
             basis.row(*y, row);
         }
         let z = ds.slip_pct().to_vec();
+        let mut xc = vec![0.0; n * d];
+        for (i, row) in x.chunks_exact(d).enumerate() {
+            for (a, v) in row.iter().enumerate() {
+                xc[a * n + i] = *v;
+            }
+        }
+        let mut gc = vec![0.0; n * p];
+        for (i, row) in g.chunks_exact(p).enumerate() {
+            for (a, v) in row.iter().enumerate() {
+                gc[a * n + i] = *v;
+            }
+        }
         let lo = z.iter().fold(f64::INFINITY, |a, b| a.min(*b));
         let hi = z.iter().fold(f64::NEG_INFINITY, |a, b| a.max(*b));
-        let (lo, hi) = if hi - lo < 1.0 { (lo - 0.5, lo + 0.5) } else { (lo, hi) };
-        Ok(Prepared { n, d, p, x, shift, g, z, log_uniform: -(hi - lo).ln(), slip_min_pct: lo, slip_max_pct: hi })
+        let (lo, hi) = if hi - lo < 1.0 {
+            (lo - 0.5, lo + 0.5)
+        } else {
+            (lo, hi)
+        };
+        Ok(Prepared {
+            n,
+            d,
+            p,
+            x,
+            shift,
+            g,
+            z,
+            xc,
+            gc,
+            log_uniform: -(hi - lo).ln(),
+            slip_min_pct: lo,
+            slip_max_pct: hi,
+        })
     }
 
     fn n_chunks(&self) -> usize {
@@ -166,17 +212,32 @@ struct KClass<const D: usize, const P: usize> {
 }
 
 impl<const D: usize, const P: usize> KClass<D, P> {
-    const ZERO: Self = KClass { log_norm: 0.0, linv: [[0.0; D]; D], mu: [0.0; D], theta: [0.0; P], slip_norm: 0.0, half_inv_s2: 0.0 };
+    const ZERO: Self = KClass {
+        log_norm: 0.0,
+        linv: [[0.0; D]; D],
+        mu: [0.0; D],
+        theta: [0.0; P],
+        slip_norm: 0.0,
+        half_inv_s2: 0.0,
+    };
 }
 
 const MV_MAX: usize = 1 + MAX_FEATURES + MAX_FEATURES * (MAX_FEATURES + 1) / 2;
-const MS_MAX: usize = 2 + crate::basis::MAX_COEFS + crate::basis::MAX_COEFS * (crate::basis::MAX_COEFS + 1) / 2;
+const MS_MAX: usize =
+    2 + crate::basis::MAX_COEFS + crate::basis::MAX_COEFS * (crate::basis::MAX_COEFS + 1) / 2;
 
 /// Per-sample monomials whose weighted sums are the M-step's sufficient statistics:
 /// vision `[1, x_a, x_a x_b (a <= b)]`, slip `[1, z^2, g_a z, g_a g_b (a <= b)]`.
 /// Accumulating `w * h` over a fixed-length contiguous array vectorises.
 #[inline(always)]
-fn monomials<const D: usize, const P: usize>(x: &[f64; D], g: &[f64; P], z: f64, hv: &mut [f64; MV_MAX], hs: &mut [f64; MS_MAX], slip: bool) {
+fn monomials<const D: usize, const P: usize>(
+    x: &[f64; D],
+    g: &[f64; P],
+    z: f64,
+    hv: &mut [f64; MV_MAX],
+    hs: &mut [f64; MS_MAX],
+    slip: bool,
+) {
     hv[0] = 1.0;
     let mut o = 1;
     for a in 0..D {
@@ -223,7 +284,11 @@ fn axpy_s<const P: usize>(acc: &mut [f64; MS_MAX], w: f64, h: &[f64; MS_MAX]) {
 }
 
 /// Writes one class's accumulated monomials in the flat [`Stats`] layout.
-fn write_class<const D: usize, const P: usize>(av: &[f64; MV_MAX], as_: &[f64; MS_MAX], out: &mut [f64]) {
+fn write_class<const D: usize, const P: usize>(
+    av: &[f64; MV_MAX],
+    as_: &[f64; MS_MAX],
+    out: &mut [f64],
+) {
     out[0] = av[0];
     out[1] = as_[0];
     let mut o = 2;
@@ -262,7 +327,10 @@ fn kernel<const D: usize, const P: usize>(params: &Params) -> Result<[KClass<D, 
         let li = &mut li[..D * D];
         l.copy_from_slice(&params.cov[j * D * D..(j + 1) * D * D]);
         if !cholesky_in_place(l, D) {
-            return Err(LearnError::DegenerateClass { class: j, weight: params.prior[j] });
+            return Err(LearnError::DegenerateClass {
+                class: j,
+                weight: params.prior[j],
+            });
         }
         let logdet: f64 = 2.0 * (0..D).map(|i| l[i * D + i].ln()).sum::<f64>();
         lower_inverse(l, D, li);
@@ -299,7 +367,12 @@ fn vision_term<const D: usize, const P: usize>(c: &KClass<D, P>, x: &[f64; D]) -
 
 /// Slip log-likelihood and inlier probability of one class.
 #[inline(always)]
-fn slip_term<const D: usize, const P: usize>(c: &KClass<D, P>, g: &[f64; P], z: f64, outlier: Option<(f64, f64)>) -> (f64, f64) {
+fn slip_term<const D: usize, const P: usize>(
+    c: &KClass<D, P>,
+    g: &[f64; P],
+    z: f64,
+    outlier: Option<(f64, f64)>,
+) -> (f64, f64) {
     let mut pred = 0.0;
     for a in 0..P {
         pred += g[a] * c.theta[a];
@@ -310,7 +383,11 @@ fn slip_term<const D: usize, const P: usize>(c: &KClass<D, P>, g: &[f64; P], z: 
         None => (ls, 1.0),
         Some((log_in, log_out)) => {
             let a = log_in + ls;
-            let (hi, lo) = if a > log_out { (a, log_out) } else { (log_out, a) };
+            let (hi, lo) = if a > log_out {
+                (a, log_out)
+            } else {
+                (log_out, a)
+            };
             let l = hi + (lo - hi).exp().ln_1p();
             (l, (a - l).exp())
         }
@@ -318,13 +395,15 @@ fn slip_term<const D: usize, const P: usize>(c: &KClass<D, P>, g: &[f64; P], z: 
 }
 
 #[allow(clippy::too_many_arguments)]
-fn chunk_pass<const D: usize, const P: usize>(
+/// Hard-label pass over one chunk (rows `x`, `g`, `z`): statistics of the labelled classes;
+/// `with_model`: also the log-likelihood and outlier weights of the current model.
+fn chunk_fixed<const D: usize, const P: usize>(
     x: &[f64],
     g: &[f64],
     z: &[f64],
     labels: Option<&[usize]>,
     classes: &[KClass<D, P>],
-    pass: Pass,
+    with_model: bool,
     accumulate_slip: bool,
     outlier: Option<(f64, f64)>,
     out: &mut [f64],
@@ -335,10 +414,7 @@ fn chunk_pass<const D: usize, const P: usize>(
     let mut accs = [[0.0; MS_MAX]; MAX_CLASSES];
     let mut hv = [0.0; MV_MAX];
     let mut hs = [0.0; MS_MAX];
-    let mut lj = [0.0; MAX_CLASSES];
-    let mut q = [1.0; MAX_CLASSES];
     let mut ll = 0.0;
-    let mut prod = 1.0;
     let mut out_sum = 0.0;
     for (i, ((xs, gs), &zi)) in x.chunks_exact(D).zip(g.chunks_exact(P)).zip(z).enumerate() {
         let mut xi = [0.0; D];
@@ -346,64 +422,336 @@ fn chunk_pass<const D: usize, const P: usize>(
         let mut gi = [0.0; P];
         gi.copy_from_slice(gs);
         monomials(&xi, &gi, zi, &mut hv, &mut hs, accumulate_slip);
-        match pass {
-            Pass::Fixed { with_model } => {
-                let j = labels.map_or(0, |l| l[i]);
-                let mut qj = 1.0;
-                if with_model {
-                    let lv = vision_term(&classes[j], &xi);
-                    let (ls, qq) = slip_term(&classes[j], &gi, zi, outlier);
-                    ll += lv + ls;
-                    qj = qq;
-                }
-                axpy_v::<D>(&mut accv[j], 1.0, &hv);
-                if accumulate_slip {
-                    axpy_s::<P>(&mut accs[j], qj, &hs);
-                    out_sum += 1.0 - qj;
-                }
-            }
-            Pass::Joint | Pass::Vision => {
-                let mut m = f64::NEG_INFINITY;
-                for j in 0..k {
-                    let mut l = vision_term(&classes[j], &xi);
-                    if pass == Pass::Joint {
-                        let (ls, qq) = slip_term(&classes[j], &gi, zi, outlier);
-                        l += ls;
-                        q[j] = qq;
-                    }
-                    lj[j] = l;
-                    m = m.max(l);
-                }
-                let mut s = 0.0;
-                for v in lj.iter_mut().take(k) {
-                    *v = if *v == m { 1.0 } else { (*v - m).exp() };
-                    s += *v;
-                }
-                ll += m;
-                prod *= s;
-                if i % 64 == 63 {
-                    ll += prod.ln();
-                    prod = 1.0;
-                }
-                let inv = 1.0 / s;
-                for j in 0..k {
-                    let w = lj[j] * inv;
-                    axpy_v::<D>(&mut accv[j], w, &hv);
-                    if accumulate_slip {
-                        let wq = w * q[j];
-                        axpy_s::<P>(&mut accs[j], wq, &hs);
-                        out_sum += w - wq;
-                    }
-                }
-            }
+        let j = labels.map_or(0, |l| l[i]);
+        let mut qj = 1.0;
+        if with_model {
+            let lv = vision_term(&classes[j], &xi);
+            let (ls, qq) = slip_term(&classes[j], &gi, zi, outlier);
+            ll += lv + ls;
+            qj = qq;
+        }
+        axpy_v::<D>(&mut accv[j], 1.0, &hv);
+        if accumulate_slip {
+            axpy_s::<P>(&mut accs[j], qj, &hs);
+            out_sum += 1.0 - qj;
         }
     }
-    ll += prod.ln();
     out[0] = ll;
     out[1] = out_sum;
     for j in 0..k {
         let o = lay.class(j);
         write_class::<D, P>(&accv[j], &accs[j], &mut out[o..o + lay.class_len()]);
+    }
+}
+
+/// Samples per block of the soft pass (the E-step and the statistics run over a block's
+/// columns, so the loops vectorise).
+const BLOCK: usize = 64;
+/// Independent partial sums per statistic (fixed, so results are deterministic).
+const LANES: usize = 4;
+/// Statistic slots per class: vision monomials then slip monomials.
+const NSTAT: usize = MV_MAX + MS_MAX;
+
+/// `exp(x)` for `x <= 0` (the log-sum-exp terms): Cody-Waite reduction by `ln 2` and the
+/// Taylor polynomial to degree 12 on `|r| <= ln(2) / 2` (truncation < 2e-16 relative, so the
+/// result is within a few ulp of `f64::exp`); 0 below -708 (where `exp` is subnormal); NaN propagates.
+/// Branch-free arithmetic, so loops over it vectorise (no fast-math needed).
+#[inline(always)]
+fn exp_nonpos(x: f64) -> f64 {
+    // 1.5 * 2^52: adding it rounds to an integer (held in the low mantissa bits).
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    // fdlibm's split of ln 2: `n * LN2_HI` is exact for |n| < 2^11.
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    const LOW: f64 = -708.0;
+    let xc = if x < LOW { LOW } else { x };
+    let t = xc * std::f64::consts::LOG2_E + SHIFT;
+    let nf = t - SHIFT;
+    let r = (xc - nf * LN2_HI) - nf * LN2_LO;
+    let mut q = 1.0 / 479_001_600.0;
+    q = q * r + 1.0 / 39_916_800.0;
+    q = q * r + 1.0 / 3_628_800.0;
+    q = q * r + 1.0 / 362_880.0;
+    q = q * r + 1.0 / 40_320.0;
+    q = q * r + 1.0 / 5_040.0;
+    q = q * r + 1.0 / 720.0;
+    q = q * r + 1.0 / 120.0;
+    q = q * r + 1.0 / 24.0;
+    q = q * r + 1.0 / 6.0;
+    q = q * r + 0.5;
+    q = q * r + 1.0;
+    q = q * r + 1.0;
+    let n = (t.to_bits() as i64).wrapping_sub(SHIFT.to_bits() as i64);
+    let scale = f64::from_bits((n.wrapping_add(1023) as u64) << 52);
+    let y = q * scale;
+    if x < LOW {
+        0.0
+    } else {
+        y
+    }
+}
+
+/// Rows of the block monomial table (two spare rows for the 3 x 3 tiles of [`gemm_lanes`]).
+const HROWS: usize = NSTAT + 2;
+
+/// `acc[j][t0 + t] += sum_i w[j][i] h[t0 + t][i]` for `j < k`, `t < m`, in tiles of 3 classes
+/// x 3 statistics x [`LANES`] samples (operands stay in registers; fixed summation order).
+#[inline(always)]
+fn gemm_lanes(
+    acc: &mut [[[f64; LANES]; NSTAT]; MAX_CLASSES],
+    w: &[[f64; BLOCK]; MAX_CLASSES],
+    h: &[[f64; BLOCK]; HROWS],
+    k: usize,
+    t0: usize,
+    m: usize,
+) {
+    for jg in (0..k).step_by(3) {
+        let wr = [&w[jg], &w[jg + 1], &w[jg + 2]];
+        for tg in (0..m).step_by(3) {
+            let t = t0 + tg;
+            let hr = [&h[t], &h[t + 1], &h[t + 2]];
+            let mut a = [[[0.0; LANES]; 3]; 3];
+            for c in 0..BLOCK / LANES {
+                for jj in 0..3 {
+                    for tt in 0..3 {
+                        for l in 0..LANES {
+                            a[jj][tt][l] += wr[jj][c * LANES + l] * hr[tt][c * LANES + l];
+                        }
+                    }
+                }
+            }
+            for jj in 0..3 {
+                for tt in 0..3 {
+                    if jg + jj < k && tg + tt < m {
+                        let dst = &mut acc[jg + jj][t + tt];
+                        for l in 0..LANES {
+                            dst[l] += a[jj][tt][l];
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A block of zeros (padding columns).
+const ZERO_BLOCK: [f64; BLOCK] = [0.0; BLOCK];
+
+/// Samples `start..start + bl` of one column as a block: borrowed when full, else copied
+/// into `buf` and zero-padded.
+#[inline(always)]
+fn block_col<'a>(
+    col: &'a [f64],
+    start: usize,
+    bl: usize,
+    buf: &'a mut [f64; BLOCK],
+) -> &'a [f64; BLOCK] {
+    let src = &col[start..start + bl];
+    match <&[f64; BLOCK]>::try_from(src) {
+        Ok(r) => r,
+        Err(_) => {
+            buf[..bl].copy_from_slice(src);
+            buf[bl..].iter_mut().for_each(|v| *v = 0.0);
+            buf
+        }
+    }
+}
+
+/// Soft (Joint or Vision) pass over one chunk `lo..hi` of the samples: per block of
+/// [`BLOCK`] samples, the class log-likelihoods, log-sum-exp responsibilities and the
+/// monomial columns, then the weighted sums in lane accumulators.
+#[allow(clippy::too_many_arguments)]
+fn chunk_soft<const D: usize, const P: usize>(
+    prep: &Prepared,
+    lo: usize,
+    hi: usize,
+    classes: &[KClass<D, P>],
+    joint: bool,
+    accumulate_slip: bool,
+    outlier: Option<(f64, f64)>,
+    out: &mut [f64],
+    lay: Layout,
+) {
+    let n = prep.n;
+    let k = classes.len();
+    let mv = 1 + D + D * (D + 1) / 2;
+    let ms = 2 + P + P * (P + 1) / 2;
+    let mut acc = [[[0.0; LANES]; NSTAT]; MAX_CLASSES];
+    let mut ll_lanes = [0.0; LANES];
+    let mut out_lanes = [0.0; LANES];
+    let mut ll_log = 0.0;
+    let mut xb = [[0.0; BLOCK]; MAX_FEATURES];
+    let mut gb = [[0.0; BLOCK]; crate::basis::MAX_COEFS];
+    let mut zb = [0.0; BLOCK];
+    let mut lj = [[0.0; BLOCK]; MAX_CLASSES];
+    let mut qj = [[1.0; BLOCK]; MAX_CLASSES];
+    let mut wq = [[0.0; BLOCK]; MAX_CLASSES];
+    let mut h = [[0.0; BLOCK]; HROWS];
+    let mut start = lo;
+    while start < hi {
+        let bl = (hi - start).min(BLOCK);
+        let mut xr: [&[f64; BLOCK]; MAX_FEATURES] = [&ZERO_BLOCK; MAX_FEATURES];
+        for (a, (r, buf)) in xr.iter_mut().zip(xb.iter_mut()).enumerate().take(D) {
+            *r = block_col(&prep.xc[a * n..(a + 1) * n], start, bl, buf);
+        }
+        let mut gr: [&[f64; BLOCK]; crate::basis::MAX_COEFS] =
+            [&ZERO_BLOCK; crate::basis::MAX_COEFS];
+        let mut zr: &[f64; BLOCK] = &ZERO_BLOCK;
+        if joint || accumulate_slip {
+            for (a, (r, buf)) in gr.iter_mut().zip(gb.iter_mut()).enumerate().take(P) {
+                *r = block_col(&prep.gc[a * n..(a + 1) * n], start, bl, buf);
+            }
+            zr = block_col(&prep.z, start, bl, &mut zb);
+        }
+        // E-step: log pi_j N(x; mu_j, Sigma_j) [+ slip term] per class.
+        for (j, c) in classes.iter().enumerate() {
+            let row = &mut lj[j];
+            for i in 0..BLOCK {
+                let mut maha = 0.0;
+                for a in 0..D {
+                    let mut s = 0.0;
+                    for b in 0..=a {
+                        s += c.linv[a][b] * (xr[b][i] - c.mu[b]);
+                    }
+                    maha += s * s;
+                }
+                row[i] = c.log_norm - 0.5 * maha;
+            }
+            if !joint {
+                continue;
+            }
+            match outlier {
+                None => {
+                    for i in 0..BLOCK {
+                        let mut pred = 0.0;
+                        for a in 0..P {
+                            pred += gr[a][i] * c.theta[a];
+                        }
+                        let r = zr[i] - pred;
+                        row[i] += c.slip_norm - c.half_inv_s2 * r * r;
+                    }
+                }
+                Some(_) => {
+                    for i in 0..BLOCK {
+                        let mut g = [0.0; P];
+                        for a in 0..P {
+                            g[a] = gr[a][i];
+                        }
+                        let (ls, q) = slip_term(c, &g, zr[i], outlier);
+                        row[i] += ls;
+                        qj[j][i] = q;
+                    }
+                }
+            }
+        }
+        // Responsibilities by log-sum-exp; log-likelihood as sum of max + log of products.
+        let mut m = [f64::NEG_INFINITY; BLOCK];
+        for row in lj.iter().take(k) {
+            for i in 0..BLOCK {
+                m[i] = m[i].max(row[i]);
+            }
+        }
+        let mut s = [0.0; BLOCK];
+        for row in lj.iter_mut().take(k) {
+            for i in 0..BLOCK {
+                let e = exp_nonpos(row[i] - m[i]);
+                row[i] = e;
+                s[i] += e;
+            }
+        }
+        for i in bl..BLOCK {
+            m[i] = 0.0;
+            s[i] = 1.0;
+        }
+        let mut prod = [1.0; LANES];
+        for (mc, sc) in m.chunks_exact(LANES).zip(s.chunks_exact(LANES)) {
+            for l in 0..LANES {
+                ll_lanes[l] += mc[l];
+                prod[l] *= sc[l];
+            }
+        }
+        ll_log += prod.iter().product::<f64>().ln();
+        let mut inv = [0.0; BLOCK];
+        for i in 0..BLOCK {
+            inv[i] = if i < bl { 1.0 / s[i] } else { 0.0 };
+        }
+        for row in lj.iter_mut().take(k) {
+            for i in 0..BLOCK {
+                row[i] *= inv[i];
+            }
+        }
+        // Monomial columns: vision [1, x_a, x_a x_b], slip [1, z^2, g_a z, g_a g_b].
+        h[0] = [1.0; BLOCK];
+        let mut o = 1;
+        for a in 0..D {
+            h[o] = *xr[a];
+            o += 1;
+        }
+        for a in 0..D {
+            for b in a..D {
+                for i in 0..BLOCK {
+                    h[o][i] = xr[a][i] * xr[b][i];
+                }
+                o += 1;
+            }
+        }
+        gemm_lanes(&mut acc, &lj, &h, k, 0, mv);
+        if !accumulate_slip {
+            start += bl;
+            continue;
+        }
+        let hs = &mut h[MV_MAX..];
+        hs[0] = [1.0; BLOCK];
+        for i in 0..BLOCK {
+            hs[1][i] = zr[i] * zr[i];
+        }
+        let mut o = 2;
+        for a in 0..P {
+            for i in 0..BLOCK {
+                hs[o][i] = gr[a][i] * zr[i];
+            }
+            o += 1;
+        }
+        for a in 0..P {
+            for b in a..P {
+                for i in 0..BLOCK {
+                    hs[o][i] = gr[a][i] * gr[b][i];
+                }
+                o += 1;
+            }
+        }
+        let slip_w = if outlier.is_some() && joint {
+            for j in 0..k {
+                for i in 0..BLOCK {
+                    wq[j][i] = lj[j][i] * qj[j][i];
+                }
+                for (rc, qc) in lj[j].chunks_exact(LANES).zip(wq[j].chunks_exact(LANES)) {
+                    for l in 0..LANES {
+                        out_lanes[l] += rc[l] - qc[l];
+                    }
+                }
+            }
+            &wq
+        } else {
+            &lj
+        };
+        gemm_lanes(&mut acc, slip_w, &h, k, MV_MAX, ms);
+        start += bl;
+    }
+    let sum_lanes = |v: &[f64; LANES]| v.iter().fold(0.0, |a, b| a + b);
+    out[0] = sum_lanes(&ll_lanes) + ll_log;
+    out[1] = sum_lanes(&out_lanes);
+    let mut av = [0.0; MV_MAX];
+    let mut as_ = [0.0; MS_MAX];
+    for j in 0..k {
+        for t in 0..mv {
+            av[t] = sum_lanes(&acc[j][t]);
+        }
+        for t in 0..ms {
+            as_[t] = sum_lanes(&acc[j][MV_MAX + t]);
+        }
+        let o = lay.class(j);
+        write_class::<D, P>(&av, &as_, &mut out[o..o + lay.class_len()]);
     }
 }
 
@@ -415,27 +763,53 @@ fn pass_generic<const D: usize, const P: usize>(
     accumulate_slip: bool,
     ws: &mut [f64],
 ) -> Result<()> {
-    let lay = Layout { d: D, p: P, k: params.k };
-    let classes_arr = if pass == (Pass::Fixed { with_model: false }) { [KClass::<D, P>::ZERO; MAX_CLASSES] } else { kernel::<D, P>(params)? };
+    let lay = Layout {
+        d: D,
+        p: P,
+        k: params.k,
+    };
+    let classes_arr = if pass == (Pass::Fixed { with_model: false }) {
+        [KClass::<D, P>::ZERO; MAX_CLASSES]
+    } else {
+        kernel::<D, P>(params)?
+    };
     let classes = &classes_arr[..params.k];
-    let outlier = params.outlier.map(|e| ((1.0 - e).ln(), e.ln() + prep.log_uniform));
+    let outlier = params
+        .outlier
+        .map(|e| ((1.0 - e).ln(), e.ln() + prep.log_uniform));
     let use_outlier = if pass == Pass::Vision { None } else { outlier };
-    ws.par_chunks_mut(lay.len()).enumerate().for_each(|(c, out)| {
-        let lo = c * CHUNK;
-        let hi = (lo + CHUNK).min(prep.n);
-        chunk_pass::<D, P>(
-            &prep.x[lo * D..hi * D],
-            &prep.g[lo * P..hi * P],
-            &prep.z[lo..hi],
-            labels.map(|l| &l[lo..hi]),
-            classes,
-            pass,
-            accumulate_slip,
-            use_outlier,
-            out,
-            lay,
-        );
-    });
+    ws.par_chunks_mut(lay.len())
+        .enumerate()
+        .for_each(|(c, out)| {
+            let lo = c * CHUNK;
+            let hi = (lo + CHUNK).min(prep.n);
+            if pass == Pass::Joint || pass == Pass::Vision {
+                chunk_soft::<D, P>(
+                    prep,
+                    lo,
+                    hi,
+                    classes,
+                    pass == Pass::Joint,
+                    accumulate_slip,
+                    use_outlier,
+                    out,
+                    lay,
+                );
+                return;
+            }
+            chunk_fixed::<D, P>(
+                &prep.x[lo * D..hi * D],
+                &prep.g[lo * P..hi * P],
+                &prep.z[lo..hi],
+                labels.map(|l| &l[lo..hi]),
+                classes,
+                pass == (Pass::Fixed { with_model: true }),
+                accumulate_slip,
+                use_outlier,
+                out,
+                lay,
+            );
+        });
     Ok(())
 }
 
@@ -470,10 +844,33 @@ macro_rules! dispatch {
 }
 
 /// Runs one pass and reduces the chunk statistics in chunk order.
-fn run_pass(prep: &Prepared, params: &Params, pass: Pass, labels: Option<&[usize]>, accumulate_slip: bool, ws: &mut Vec<f64>) -> Result<Stats> {
-    let lay = Layout { d: prep.d, p: prep.p, k: params.k };
+fn run_pass(
+    prep: &Prepared,
+    params: &Params,
+    pass: Pass,
+    labels: Option<&[usize]>,
+    accumulate_slip: bool,
+    ws: &mut Vec<f64>,
+) -> Result<Stats> {
+    let lay = Layout {
+        d: prep.d,
+        p: prep.p,
+        k: params.k,
+    };
     ws.resize(lay.len() * prep.n_chunks(), 0.0);
-    dispatch!(prep.d, prep.p, pass_generic, (prep, params, pass, labels, accumulate_slip, ws.as_mut_slice()))?;
+    dispatch!(
+        prep.d,
+        prep.p,
+        pass_generic,
+        (
+            prep,
+            params,
+            pass,
+            labels,
+            accumulate_slip,
+            ws.as_mut_slice()
+        )
+    )?;
     let mut v = vec![0.0; lay.len()];
     for chunk in ws.chunks_exact(lay.len()) {
         for (t, c) in v.iter_mut().zip(chunk) {
@@ -491,7 +888,13 @@ struct MCfg {
     nonneg: bool,
 }
 
-fn m_step(prep: &Prepared, st: &Stats, cfg: &MCfg, fit_slip: bool, outlier: Option<f64>) -> Result<Params> {
+fn m_step(
+    prep: &Prepared,
+    st: &Stats,
+    cfg: &MCfg,
+    fit_slip: bool,
+    outlier: Option<f64>,
+) -> Result<Params> {
     let (d, p, k) = (prep.d, prep.p, st.lay.k);
     let n = prep.n as f64;
     let mut params = Params {
@@ -516,7 +919,8 @@ fn m_step(prep: &Prepared, st: &Stats, cfg: &MCfg, fit_slip: bool, outlier: Opti
         let f = 2.0 * nk - sw;
         for r in 0..d {
             for c in 0..d {
-                let v = (sxx[r * d + c] - f * mean[r] * mean[c]) / nk + if r == c { cfg.cov_reg } else { 0.0 };
+                let v = (sxx[r * d + c] - f * mean[r] * mean[c]) / nk
+                    + if r == c { cfg.cov_reg } else { 0.0 };
                 params.cov[j * d * d + r * d + c] = v;
             }
         }
@@ -532,13 +936,19 @@ fn m_step(prep: &Prepared, st: &Stats, cfg: &MCfg, fit_slip: bool, outlier: Opti
         }
         let theta = &mut params.theta[j * p..(j + 1) * p];
         if cfg.nonneg {
-            let x = nnls_gram(a, sgz, p, 50 * p).ok_or(LearnError::DegenerateClass { class: j, weight: nks })?;
+            let x = nnls_gram(a, sgz, p, 50 * p).ok_or(LearnError::DegenerateClass {
+                class: j,
+                weight: nks,
+            })?;
             theta.copy_from_slice(&x);
         } else {
             let b = &mut b[..p];
             b.copy_from_slice(sgz);
             if !cholesky_in_place(a, p) {
-                return Err(LearnError::DegenerateClass { class: j, weight: nks });
+                return Err(LearnError::DegenerateClass {
+                    class: j,
+                    weight: nks,
+                });
             }
             cholesky_solve(a, p, b);
             theta.copy_from_slice(b);
@@ -555,11 +965,18 @@ fn m_step(prep: &Prepared, st: &Stats, cfg: &MCfg, fit_slip: bool, outlier: Opti
         let rss = szz + quad;
         params.s2[j] = (rss / nks).max(cfg.var_floor);
         if !params.s2[j].is_finite() || theta.iter().any(|t| !t.is_finite()) {
-            return Err(LearnError::DegenerateClass { class: j, weight: nks });
+            return Err(LearnError::DegenerateClass {
+                class: j,
+                weight: nks,
+            });
         }
     }
     if let Some(e) = outlier {
-        let frac = if st.out_sum() > 0.0 { st.out_sum() / n } else { e };
+        let frac = if st.out_sum() > 0.0 {
+            st.out_sum() / n
+        } else {
+            e
+        };
         params.outlier = Some(frac.clamp(OUTLIER_MIN, OUTLIER_MAX));
     }
     Ok(params)
@@ -577,7 +994,15 @@ pub(crate) struct EmRun {
 
 /// EM loop from initial parameters: {E-step, stop if the per-sample log-likelihood gained
 /// less than `tol`, M-step}, at most `max_iters` times (as shared/ref/em_ref.py `em`).
-fn em_loop(prep: &Prepared, p: &SlipEmParams, cfg: &MCfg, mut params: Params, pass: Pass, labels: Option<&[usize]>, ws: &mut Vec<f64>) -> Result<EmRun> {
+fn em_loop(
+    prep: &Prepared,
+    p: &SlipEmParams,
+    cfg: &MCfg,
+    mut params: Params,
+    pass: Pass,
+    labels: Option<&[usize]>,
+    ws: &mut Vec<f64>,
+) -> Result<EmRun> {
     let fit_slip = pass != Pass::Vision;
     let mut prev = f64::NEG_INFINITY;
     let mut trace = Vec::with_capacity(p.max_iters.min(10_000));
@@ -590,7 +1015,10 @@ fn em_loop(prep: &Prepared, p: &SlipEmParams, cfg: &MCfg, mut params: Params, pa
         ll = st.ll();
         trace.push(ll);
         if !ll.is_finite() {
-            return Err(LearnError::DegenerateClass { class: 0, weight: 0.0 });
+            return Err(LearnError::DegenerateClass {
+                class: 0,
+                weight: 0.0,
+            });
         }
         if ll / prep.n as f64 - prev < p.tol {
             converged = true;
@@ -599,25 +1027,75 @@ fn em_loop(prep: &Prepared, p: &SlipEmParams, cfg: &MCfg, mut params: Params, pa
         prev = ll / prep.n as f64;
         params = m_step(prep, &st, cfg, fit_slip, params.outlier)?;
     }
-    Ok(EmRun { params, ll, n_iters: it, converged, trace })
+    Ok(EmRun {
+        params,
+        ll,
+        n_iters: it,
+        converged,
+        trace,
+    })
 }
 
 /// Parameters from hard labels (one M-step).
-fn from_labels(prep: &Prepared, cfg: &MCfg, k: usize, labels: &[usize], fit_slip: bool, outlier: Option<f64>, ws: &mut Vec<f64>) -> Result<Params> {
-    let dummy = Params { k, prior: vec![1.0 / k as f64; k], mean: vec![], cov: vec![], theta: vec![], s2: vec![], outlier: None };
-    let st = run_pass(prep, &dummy, Pass::Fixed { with_model: false }, Some(labels), fit_slip, ws)?;
+fn from_labels(
+    prep: &Prepared,
+    cfg: &MCfg,
+    k: usize,
+    labels: &[usize],
+    fit_slip: bool,
+    outlier: Option<f64>,
+    ws: &mut Vec<f64>,
+) -> Result<Params> {
+    let dummy = Params {
+        k,
+        prior: vec![1.0 / k as f64; k],
+        mean: vec![],
+        cov: vec![],
+        theta: vec![],
+        s2: vec![],
+        outlier: None,
+    };
+    let st = run_pass(
+        prep,
+        &dummy,
+        Pass::Fixed { with_model: false },
+        Some(labels),
+        fit_slip,
+        ws,
+    )?;
     m_step(prep, &st, cfg, fit_slip, outlier)
 }
 
 /// EM with fixed hard labels: one M-step, then (outlier component on) re-weighting of slip
 /// outliers until the log-likelihood settles.
-fn fit_fixed(prep: &Prepared, p: &SlipEmParams, cfg: &MCfg, k: usize, labels: &[usize], ws: &mut Vec<f64>) -> Result<EmRun> {
+fn fit_fixed(
+    prep: &Prepared,
+    p: &SlipEmParams,
+    cfg: &MCfg,
+    k: usize,
+    labels: &[usize],
+    ws: &mut Vec<f64>,
+) -> Result<EmRun> {
     let outlier = p.outlier.then_some(p.outlier_init_frac);
     let params = from_labels(prep, cfg, k, labels, true, outlier, ws)?;
     if outlier.is_none() {
-        return Ok(EmRun { params, ll: f64::NAN, n_iters: 1, converged: true, trace: vec![] });
+        return Ok(EmRun {
+            params,
+            ll: f64::NAN,
+            n_iters: 1,
+            converged: true,
+            trace: vec![],
+        });
     }
-    em_loop(prep, p, cfg, params, Pass::Fixed { with_model: true }, Some(labels), ws)
+    em_loop(
+        prep,
+        p,
+        cfg,
+        params,
+        Pass::Fixed { with_model: true },
+        Some(labels),
+        ws,
+    )
 }
 
 /// Hard vision-only class of every sample (argmax_j log pi_j + log N(x; mu_j, Sigma_j)).
@@ -656,9 +1134,28 @@ fn kmeans_labels(prep: &Prepared, k: usize, iters: usize, rng: &mut ChaCha8Rng) 
             *s += v * v;
         }
     }
-    let inv: Vec<f64> = scale.iter().map(|s| if *s > 0.0 { 1.0 / (s / n as f64).sqrt() } else { 1.0 }).collect();
-    let xs: Vec<f64> = prep.x.chunks_exact(d).flat_map(|r| r.iter().zip(&inv).map(|(v, s)| v * s)).collect();
-    let dist2 = |i: usize, c: &[f64]| -> f64 { xs[i * d..(i + 1) * d].iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum() };
+    let inv: Vec<f64> = scale
+        .iter()
+        .map(|s| {
+            if *s > 0.0 {
+                1.0 / (s / n as f64).sqrt()
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let xs: Vec<f64> = prep
+        .x
+        .chunks_exact(d)
+        .flat_map(|r| r.iter().zip(&inv).map(|(v, s)| v * s))
+        .collect();
+    let dist2 = |i: usize, c: &[f64]| -> f64 {
+        xs[i * d..(i + 1) * d]
+            .iter()
+            .zip(c)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum()
+    };
     let mut centres: Vec<f64> = Vec::with_capacity(k * d);
     let first = rng.gen_range(0..n);
     centres.extend_from_slice(&xs[first * d..(first + 1) * d]);
@@ -738,15 +1235,29 @@ fn restart_rng(seed: u64, restart: usize) -> ChaCha8Rng {
 fn params_from_model(prep: &Prepared, m: &SlipModel, outlier: Option<f64>) -> Result<Params> {
     let (d, p, k) = (prep.d, prep.p, m.n_classes());
     if m.n_features() != d {
-        return Err(LearnError::WarmStartMismatch { what: format!("model has {} features, data {d}", m.n_features()) });
+        return Err(LearnError::WarmStartMismatch {
+            what: format!("model has {} features, data {d}", m.n_features()),
+        });
     }
     if m.basis().n_coefs() != p {
-        return Err(LearnError::WarmStartMismatch { what: "model basis differs from the parameters' basis".into() });
+        return Err(LearnError::WarmStartMismatch {
+            what: "model basis differs from the parameters' basis".into(),
+        });
     }
-    let mut params = Params { k, prior: vec![], mean: vec![], cov: vec![], theta: vec![], s2: vec![], outlier };
+    let mut params = Params {
+        k,
+        prior: vec![],
+        mean: vec![],
+        cov: vec![],
+        theta: vec![],
+        s2: vec![],
+        outlier,
+    };
     for c in m.classes() {
         params.prior.push(c.prior.max(1e-12));
-        params.mean.extend(c.mean.iter().zip(&prep.shift).map(|(a, s)| a - s));
+        params
+            .mean
+            .extend(c.mean.iter().zip(&prep.shift).map(|(a, s)| a - s));
         params.cov.extend_from_slice(&c.cov);
         params.theta.extend_from_slice(&c.theta);
         params.s2.push(c.slip_var_pct2);
@@ -759,19 +1270,32 @@ fn params_from_model(prep: &Prepared, m: &SlipModel, outlier: Option<f64>) -> Re
     Ok(params)
 }
 
-fn to_model(prep: &Prepared, p: &SlipEmParams, params: &Params, summary: TrainingSummary) -> Result<SlipModel> {
+fn to_model(
+    prep: &Prepared,
+    p: &SlipEmParams,
+    params: &Params,
+    summary: TrainingSummary,
+) -> Result<SlipModel> {
     let (d, pp) = (prep.d, prep.p);
     let total: f64 = params.prior.iter().sum();
     let classes = (0..params.k)
         .map(|j| TerrainClass {
             prior: params.prior[j] / total,
-            mean: params.mean[j * d..(j + 1) * d].iter().zip(&prep.shift).map(|(m, s)| m + s).collect(),
+            mean: params.mean[j * d..(j + 1) * d]
+                .iter()
+                .zip(&prep.shift)
+                .map(|(m, s)| m + s)
+                .collect(),
             cov: params.cov[j * d * d..(j + 1) * d * d].to_vec(),
             theta: params.theta[j * pp..(j + 1) * pp].to_vec(),
             slip_var_pct2: params.s2[j],
         })
         .collect();
-    let outlier = params.outlier.map(|w| OutlierModel { weight: w, slip_min_pct: prep.slip_min_pct, slip_max_pct: prep.slip_max_pct });
+    let outlier = params.outlier.map(|w| OutlierModel {
+        weight: w,
+        slip_min_pct: prep.slip_min_pct,
+        slip_max_pct: prep.slip_max_pct,
+    });
     let mut feature_spec = p.feature_spec.clone();
     if feature_spec.as_ref().is_some_and(|f| f.dim != d) {
         feature_spec = None;
@@ -781,23 +1305,51 @@ fn to_model(prep: &Prepared, p: &SlipEmParams, params: &Params, summary: Trainin
 
 /// Number of free parameters (for BIC).
 fn n_free_params(k: usize, d: usize, p: usize, slip: bool, outlier: bool) -> usize {
-    (k - 1) + k * d + k * d * (d + 1) / 2 + if slip { k * (p + 1) } else { 0 } + usize::from(outlier)
+    (k - 1)
+        + k * d
+        + k * d * (d + 1) / 2
+        + if slip { k * (p + 1) } else { 0 }
+        + usize::from(outlier)
 }
 
 /// Trains one scenario with a fixed class count.
-fn fit_k(prep: &Prepared, p: &SlipEmParams, ds: &SlipDataset, k: usize) -> Result<(SlipModel, f64)> {
+fn fit_k(
+    prep: &Prepared,
+    p: &SlipEmParams,
+    ds: &SlipDataset,
+    k: usize,
+) -> Result<(SlipModel, f64)> {
     if prep.n < k {
-        return Err(LearnError::TooFewSamples { n_samples: prep.n, n_classes: k });
+        return Err(LearnError::TooFewSamples {
+            n_samples: prep.n,
+            n_classes: k,
+        });
     }
-    let cfg = MCfg { ridge: p.ridge, cov_reg: p.cov_reg, var_floor: p.var_floor_pct2, nonneg: p.nonneg };
+    let cfg = MCfg {
+        ridge: p.ridge,
+        cov_reg: p.cov_reg,
+        var_floor: p.var_floor_pct2,
+        nonneg: p.nonneg,
+    };
     let outlier = p.outlier.then_some(p.outlier_init_frac);
-    let mut summary = TrainingSummary { scenario: p.scenario, n_samples: prep.n, seed: p.seed, ..Default::default() };
+    let mut summary = TrainingSummary {
+        scenario: p.scenario,
+        n_samples: prep.n,
+        seed: p.seed,
+        ..Default::default()
+    };
     let check_labels = |labels: &[usize]| -> Result<()> {
         if labels.len() != prep.n {
-            return Err(LearnError::Shape { what: format!("{} labels for {} samples", labels.len(), prep.n) });
+            return Err(LearnError::Shape {
+                what: format!("{} labels for {} samples", labels.len(), prep.n),
+            });
         }
         match labels.iter().position(|l| *l >= k) {
-            Some(i) => Err(LearnError::LabelOutOfRange { label: labels[i], index: i, n_classes: k }),
+            Some(i) => Err(LearnError::LabelOutOfRange {
+                label: labels[i],
+                index: i,
+                n_classes: k,
+            }),
             None => Ok(()),
         }
     };
@@ -811,10 +1363,18 @@ fn fit_k(prep: &Prepared, p: &SlipEmParams, ds: &SlipDataset, k: usize) -> Resul
         summary.log_likelihood = run.ll;
         summary.log_likelihood_trace = run.trace;
         summary.outlier_frac = run.params.outlier;
-        let ll = if run.ll.is_finite() { run.ll } else { f64::NEG_INFINITY };
+        let ll = if run.ll.is_finite() {
+            run.ll
+        } else {
+            f64::NEG_INFINITY
+        };
         return Ok((to_model(prep, p, &run.params, summary)?, ll));
     }
-    let pass = if p.scenario == Scenario::Automatic { Pass::Joint } else { Pass::Vision };
+    let pass = if p.scenario == Scenario::Automatic {
+        Pass::Joint
+    } else {
+        Pass::Vision
+    };
     let fit_slip = pass == Pass::Joint;
     let em_outlier = if fit_slip { outlier } else { None };
     let one_run = |init: Init<'_>| -> Result<EmRun> {
@@ -834,11 +1394,19 @@ fn fit_k(prep: &Prepared, p: &SlipEmParams, ds: &SlipDataset, k: usize) -> Resul
         vec![one_run(Init::Labels(l))]
     } else if let Some(m) = &p.warm_start {
         if m.n_classes() != k {
-            return Err(LearnError::WarmStartMismatch { what: format!("model has {} classes, parameters ask for {k}", m.n_classes()) });
+            return Err(LearnError::WarmStartMismatch {
+                what: format!(
+                    "model has {} classes, parameters ask for {k}",
+                    m.n_classes()
+                ),
+            });
         }
         vec![one_run(Init::Model(m))]
     } else {
-        (0..p.n_restarts).into_par_iter().map(|r| one_run(Init::Restart(r))).collect()
+        (0..p.n_restarts)
+            .into_par_iter()
+            .map(|r| one_run(Init::Restart(r)))
+            .collect()
     };
     let n_runs = runs.len();
     let mut best: Option<(usize, EmRun)> = None;
@@ -859,11 +1427,18 @@ fn fit_k(prep: &Prepared, p: &SlipEmParams, ds: &SlipDataset, k: usize) -> Resul
         }
     }
     if n_failed > 0 {
-        tracing::debug!(n_failed, n_runs, "EM restarts failed (degenerate); kept the best of the rest");
+        tracing::debug!(
+            n_failed,
+            n_runs,
+            "EM restarts failed (degenerate); kept the best of the rest"
+        );
     }
     let (best_idx, best) = best.ok_or_else(|| LearnError::AllRestartsFailed {
         restarts: n_runs,
-        first: first_err.map_or_else(|| "non-finite log-likelihood".to_string(), |e| e.to_string()),
+        first: first_err.map_or_else(
+            || "non-finite log-likelihood".to_string(),
+            |e| e.to_string(),
+        ),
     })?;
     summary.n_restarts = n_runs;
     summary.best_restart = best_idx;
@@ -908,14 +1483,23 @@ pub(crate) fn fit(p: &SlipEmParams, ds: &SlipDataset) -> Result<SlipModel> {
             let mut table = Vec::new();
             for k in min..=max.min(prep.n) {
                 let (model, ll) = fit_k(&prep, p, ds, k)?;
-                let np = n_free_params(k, d, pp, p.scenario == Scenario::Automatic, p.outlier && p.scenario == Scenario::Automatic);
+                let np = n_free_params(
+                    k,
+                    d,
+                    pp,
+                    p.scenario == Scenario::Automatic,
+                    p.outlier && p.scenario == Scenario::Automatic,
+                );
                 let bic = -2.0 * ll + np as f64 * (prep.n as f64).ln();
                 table.push((k, bic));
                 if best.as_ref().is_none_or(|(b, _)| bic < *b) {
                     best = Some((bic, model));
                 }
             }
-            let (bic, mut model) = best.ok_or(LearnError::TooFewSamples { n_samples: prep.n, n_classes: min })?;
+            let (bic, mut model) = best.ok_or(LearnError::TooFewSamples {
+                n_samples: prep.n,
+                n_classes: min,
+            })?;
             model.summary_mut().bic = Some(bic);
             model.summary_mut().bic_by_classes = table;
             Ok(model)
@@ -925,8 +1509,19 @@ pub(crate) fn fit(p: &SlipEmParams, ds: &SlipDataset) -> Result<SlipModel> {
 
 /// Benchmark entry: the automatic EM from fixed hard labels for exactly `iters` iterations
 /// (no convergence test), as shared/ref/time_em.py times it. Returns the final log-likelihood.
-pub fn bench_em_fixed_iters(ds: &SlipDataset, init_labels: &[usize], n_classes: usize, iters: usize) -> Result<f64> {
-    let p = SlipEmParams { max_iters: iters, tol: f64::NEG_INFINITY, init_labels: Some(init_labels.to_vec()), outlier: false, ..crate::params::SlipEm::params(n_classes) };
+pub fn bench_em_fixed_iters(
+    ds: &SlipDataset,
+    init_labels: &[usize],
+    n_classes: usize,
+    iters: usize,
+) -> Result<f64> {
+    let p = SlipEmParams {
+        max_iters: iters,
+        tol: f64::NEG_INFINITY,
+        init_labels: Some(init_labels.to_vec()),
+        outlier: false,
+        ..crate::params::SlipEm::params(n_classes)
+    };
     let m = fit(&p.check()?.0, ds)?;
     Ok(m.summary().log_likelihood)
 }
@@ -968,7 +1563,11 @@ pub fn simulate_table1(n: usize, seed: u64) -> SlipDataset {
         feats.push(0.33 + k * 0.024 * c30 + s30 * a + c30 * b);
         let s: f64 = rng.gen_range(-5.0..25.0);
         let truth = simulated_slip_pct(j, s);
-        let z = if rng.gen::<f64>() < 0.02 { rng.gen_range(0.0..100.0) } else { truth + 3.0 * normal(&mut rng) };
+        let z = if rng.gen::<f64>() < 0.02 {
+            rng.gen_range(0.0..100.0)
+        } else {
+            truth + 3.0 * normal(&mut rng)
+        };
         slope.push(s);
         slip.push(z);
         labels.push(j);
@@ -983,5 +1582,30 @@ pub fn simulated_slip_pct(class: usize, slope_deg: f64) -> f64 {
         0 => 100.0 / (1.0 + (-(slope_deg - 12.0) / 3.0).exp()),
         1 => 60.0 / (1.0 + (-(slope_deg - 17.0) / 4.5).exp()),
         _ => 0.04 * slope_deg * slope_deg + 0.2 * slope_deg,
+    }
+}
+
+#[cfg(test)]
+mod kernel_tests {
+    use super::*;
+
+    #[test]
+    fn exp_nonpos_matches_std_exp() {
+        let mut worst: f64 = 0.0;
+        for i in 0..200_000 {
+            let x = -(i as f64) * 0.003_539_7;
+            let want = x.exp();
+            let got = exp_nonpos(x);
+            if x < -708.0 {
+                assert!(got == 0.0 && want < 1e-307, "{x}: {got}");
+                continue;
+            }
+            worst = worst.max(((got - want) / want).abs());
+        }
+        assert!(worst < 1e-15, "worst relative error {worst:e}");
+        assert_eq!(exp_nonpos(0.0), 1.0);
+        assert_eq!(exp_nonpos(-1000.0), 0.0);
+        assert!(exp_nonpos(f64::NAN).is_nan());
+        assert_eq!(exp_nonpos(f64::NEG_INFINITY), 0.0);
     }
 }

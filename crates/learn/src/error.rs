@@ -28,7 +28,9 @@ pub enum LearnError {
     #[error("the training set is empty: collect samples before training")]
     EmptyDataset,
     /// Fewer samples than classes.
-    #[error("{n_samples} samples cannot train {n_classes} classes: need at least one sample per class")]
+    #[error(
+        "{n_samples} samples cannot train {n_classes} classes: need at least one sample per class"
+    )]
     TooFewSamples {
         /// Number of training samples.
         n_samples: usize,
@@ -93,7 +95,9 @@ pub enum LearnError {
         what: String,
     },
     /// The model JSON has an unsupported format version.
-    #[error("model format version {found} is not supported (this build reads version {supported})")]
+    #[error(
+        "model format version {found} is not supported (this build reads version {supported})"
+    )]
     ModelVersion {
         /// Version in the file.
         found: u32,

@@ -18,9 +18,16 @@ pub mod params;
 pub use basis::{Basis, BasisFn, SlopeScaling};
 pub use dataset::{SlipDataset, SlipSample};
 pub use error::{LearnError, ParamError, Result};
-pub use metrics::{class_error_pct, hungarian, matched_class_error_pct, slip_mae_pct, slip_rmse_pct};
-pub use model::{FeatureSpec, OutlierModel, SlipModel, SlipPrediction, TerrainClass, TrainingSummary, MODEL_FORMAT_VERSION};
-pub use params::{ClassCount, Scenario, SlipEm, SlipEmParams, SlipEmValidParams, MAX_CLASSES, MAX_FEATURES};
+pub use metrics::{
+    class_error_pct, hungarian, matched_class_error_pct, slip_mae_pct, slip_rmse_pct,
+};
+pub use model::{
+    FeatureSpec, OutlierModel, SlipModel, SlipPrediction, TerrainClass, TrainingSummary,
+    MODEL_FORMAT_VERSION,
+};
+pub use params::{
+    ClassCount, Scenario, SlipEm, SlipEmParams, SlipEmValidParams, MAX_CLASSES, MAX_FEATURES,
+};
 
 #[cfg(test)]
 mod send_sync {

@@ -1,6 +1,9 @@
 //! Small dense linear algebra on row-major slices (Cholesky, triangular solves) for the
 //! d x d covariances and p x p slip normal equations; no allocation.
 
+// Index loops mirror the matrix formulas of the numeric kernels.
+#![allow(clippy::needless_range_loop)]
+
 /// In-place lower Cholesky of the n x n row-major SPD matrix `a` (upper part zeroed).
 /// Returns false if `a` is not positive definite.
 pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
@@ -9,7 +12,7 @@ pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
         for k in 0..j {
             d -= a[j * n + k] * a[j * n + k];
         }
-        if !(d > 0.0) || !d.is_finite() {
+        if d.is_nan() || d <= 0.0 || !d.is_finite() {
             return false;
         }
         let d = d.sqrt();

@@ -1,6 +1,9 @@
 //! Scores of paper Table I: classification error after the best one-to-one matching of learnt
 //! classes to true labels (Hungarian algorithm), and slip errors (mean absolute, RMS; percent).
 
+// Index loops mirror the matrix formulas of the numeric kernels.
+#![allow(clippy::needless_range_loop)]
+
 /// Optimal assignment for a square cost matrix (row-major n x n), minimising the total cost
 /// (Hungarian / Kuhn-Munkres with potentials, O(n^3)). Returns `col_of_row`.
 pub fn hungarian(cost: &[f64], n: usize) -> Vec<usize> {
@@ -71,7 +74,13 @@ pub fn matched_class_error_pct(truth: &[usize], predicted: &[usize], n_classes: 
     if n == 0 {
         return 0.0;
     }
-    let k = truth.iter().chain(predicted).map(|v| v + 1).max().unwrap_or(1).max(n_classes);
+    let k = truth
+        .iter()
+        .chain(predicted)
+        .map(|v| v + 1)
+        .max()
+        .unwrap_or(1)
+        .max(n_classes);
     let mut conf = vec![0.0; k * k];
     for (t, p) in truth.iter().zip(predicted) {
         conf[t * k + p] += 1.0;
@@ -97,7 +106,12 @@ pub fn slip_mae_pct(truth_pct: &[f64], predicted_pct: &[f64]) -> f64 {
     if n == 0 {
         return 0.0;
     }
-    truth_pct.iter().zip(predicted_pct).map(|(t, p)| (t - p).abs()).sum::<f64>() / n as f64
+    truth_pct
+        .iter()
+        .zip(predicted_pct)
+        .map(|(t, p)| (t - p).abs())
+        .sum::<f64>()
+        / n as f64
 }
 
 /// Root-mean-square slip error (percentage points).
@@ -106,7 +120,13 @@ pub fn slip_rmse_pct(truth_pct: &[f64], predicted_pct: &[f64]) -> f64 {
     if n == 0 {
         return 0.0;
     }
-    (truth_pct.iter().zip(predicted_pct).map(|(t, p)| (t - p) * (t - p)).sum::<f64>() / n as f64).sqrt()
+    (truth_pct
+        .iter()
+        .zip(predicted_pct)
+        .map(|(t, p)| (t - p) * (t - p))
+        .sum::<f64>()
+        / n as f64)
+        .sqrt()
 }
 
 #[cfg(test)]

@@ -3,13 +3,16 @@
 //! optional outlier component; the basis and scaling; the feature spec; a training summary.
 //! Serialised as versioned JSON; loading validates versions and shapes.
 
+// Index loops mirror the matrix formulas of the numeric kernels.
+#![allow(clippy::needless_range_loop)]
+
 use serde::{Deserialize, Serialize};
 
 use crate::basis::{Basis, MAX_COEFS};
+use crate::dataset::SlipDataset;
 use crate::error::{LearnError, Result};
 use crate::linalg::{cholesky_in_place, lower_inverse};
 use crate::params::{Scenario, MAX_CLASSES, MAX_FEATURES};
-use crate::dataset::SlipDataset;
 
 /// Model JSON format version written and read by this build.
 pub const MODEL_FORMAT_VERSION: u32 = 1;
@@ -135,9 +138,19 @@ impl TryFrom<SlipModelFile> for SlipModel {
     type Error = LearnError;
     fn try_from(f: SlipModelFile) -> Result<Self> {
         if f.version != MODEL_FORMAT_VERSION {
-            return Err(LearnError::ModelVersion { found: f.version, supported: MODEL_FORMAT_VERSION });
+            return Err(LearnError::ModelVersion {
+                found: f.version,
+                supported: MODEL_FORMAT_VERSION,
+            });
         }
-        SlipModel::build(f.n_features, f.basis, f.classes, f.outlier, f.feature_spec, f.summary)
+        SlipModel::build(
+            f.n_features,
+            f.basis,
+            f.classes,
+            f.outlier,
+            f.feature_spec,
+            f.summary,
+        )
     }
 }
 
@@ -157,15 +170,22 @@ impl SlipModel {
     ) -> Result<Self> {
         let d = n_features;
         if d == 0 || d > MAX_FEATURES {
-            return Err(shape(format!("n_features = {d}, must be in 1..={MAX_FEATURES}")));
+            return Err(shape(format!(
+                "n_features = {d}, must be in 1..={MAX_FEATURES}"
+            )));
         }
         basis.check().map_err(|e| shape(e.to_string()))?;
         let p = basis.n_coefs();
         if p > MAX_COEFS {
-            return Err(shape(format!("{p} curve coefficients, at most {MAX_COEFS}")));
+            return Err(shape(format!(
+                "{p} curve coefficients, at most {MAX_COEFS}"
+            )));
         }
         if classes.is_empty() || classes.len() > MAX_CLASSES {
-            return Err(shape(format!("{} classes, must be in 1..={MAX_CLASSES}", classes.len())));
+            return Err(shape(format!(
+                "{} classes, must be in 1..={MAX_CLASSES}",
+                classes.len()
+            )));
         }
         let mut cache = Vec::with_capacity(classes.len());
         let mut prior_sum = 0.0;
@@ -179,14 +199,25 @@ impl SlipModel {
                     c.theta.len()
                 )));
             }
-            let finite = c.mean.iter().chain(&c.cov).chain(&c.theta).all(|v| v.is_finite());
-            if !finite || !(c.prior.is_finite() && c.prior >= 0.0) || !(c.slip_var_pct2.is_finite() && c.slip_var_pct2 > 0.0) {
-                return Err(shape(format!("class {j}: non-finite or out-of-range values (prior >= 0, slip_var_pct2 > 0)")));
+            let finite = c
+                .mean
+                .iter()
+                .chain(&c.cov)
+                .chain(&c.theta)
+                .all(|v| v.is_finite());
+            let prior_ok = c.prior.is_finite() && c.prior >= 0.0;
+            let var_ok = c.slip_var_pct2.is_finite() && c.slip_var_pct2 > 0.0;
+            if !(finite && prior_ok && var_ok) {
+                return Err(shape(format!(
+                    "class {j}: non-finite or out-of-range values (prior >= 0, slip_var_pct2 > 0)"
+                )));
             }
             prior_sum += c.prior;
             let mut l = c.cov.clone();
             if !cholesky_in_place(&mut l, d) {
-                return Err(shape(format!("class {j}: covariance is not positive definite")));
+                return Err(shape(format!(
+                    "class {j}: covariance is not positive definite"
+                )));
             }
             let logdet: f64 = (0..d).map(|i| l[i * d + i].ln()).sum::<f64>() * 2.0;
             let mut linv = vec![0.0; d * d];
@@ -198,16 +229,34 @@ impl SlipModel {
             return Err(shape(format!("class priors sum to {prior_sum}, not 1")));
         }
         if let Some(o) = &outlier {
-            if !(o.weight >= 0.0 && o.weight < 1.0 && o.slip_min_pct.is_finite() && o.slip_max_pct > o.slip_min_pct) {
-                return Err(shape("outlier component: need 0 <= weight < 1 and slip_min_pct < slip_max_pct".into()));
+            if !(o.weight >= 0.0
+                && o.weight < 1.0
+                && o.slip_min_pct.is_finite()
+                && o.slip_max_pct > o.slip_min_pct)
+            {
+                return Err(shape(
+                    "outlier component: need 0 <= weight < 1 and slip_min_pct < slip_max_pct"
+                        .into(),
+                ));
             }
         }
         if let Some(fs) = &feature_spec {
             if fs.dim != d {
-                return Err(shape(format!("feature spec dim {} but model has {d} features", fs.dim)));
+                return Err(shape(format!(
+                    "feature spec dim {} but model has {d} features",
+                    fs.dim
+                )));
             }
         }
-        let file = SlipModelFile { version: MODEL_FORMAT_VERSION, n_features: d, basis, classes, outlier, feature_spec, summary };
+        let file = SlipModelFile {
+            version: MODEL_FORMAT_VERSION,
+            n_features: d,
+            basis,
+            classes,
+            outlier,
+            feature_spec,
+            summary,
+        };
         Ok(SlipModel { file, cache })
     }
 
@@ -239,7 +288,11 @@ impl SlipModel {
     pub fn set_feature_spec(&mut self, spec: Option<FeatureSpec>) -> Result<()> {
         if let Some(s) = &spec {
             if s.dim != self.n_features() {
-                return Err(shape(format!("feature spec dim {} but model has {} features", s.dim, self.n_features())));
+                return Err(shape(format!(
+                    "feature spec dim {} but model has {} features",
+                    s.dim,
+                    self.n_features()
+                )));
             }
         }
         self.file.feature_spec = spec;
@@ -256,22 +309,43 @@ impl SlipModel {
 
     /// Slip (%) of class `class`'s curve at `slope_deg` (0 for an unknown class).
     pub fn slip_curve_pct(&self, class: usize, slope_deg: f64) -> f64 {
-        self.file.classes.get(class).map_or(0.0, |c| self.file.basis.eval(slope_deg, &c.theta))
+        self.file
+            .classes
+            .get(class)
+            .map_or(0.0, |c| self.file.basis.eval(slope_deg, &c.theta))
     }
 
     /// Writes `log pi_j + log N(x; mu_j, Sigma_j)` for every class into `out`.
     pub fn vision_log_joint(&self, features: &[f64], out: &mut [f64]) -> Result<()> {
         let d = self.n_features();
         if features.len() != d {
-            return Err(LearnError::FeatureDim { expected: d, got: features.len() });
+            return Err(LearnError::FeatureDim {
+                expected: d,
+                got: features.len(),
+            });
         }
         if out.len() < self.n_classes() {
-            return Err(LearnError::Shape { what: format!("output has {} slots for {} classes", out.len(), self.n_classes()) });
+            return Err(LearnError::Shape {
+                what: format!(
+                    "output has {} slots for {} classes",
+                    out.len(),
+                    self.n_classes()
+                ),
+            });
         }
         if features.iter().any(|v| !v.is_finite()) {
-            return Err(LearnError::NonFinite { what: "features", index: 0 });
+            return Err(LearnError::NonFinite {
+                what: "features",
+                index: 0,
+            });
         }
-        for ((c, cc), o) in self.file.classes.iter().zip(&self.cache).zip(out.iter_mut()) {
+        for ((c, cc), o) in self
+            .file
+            .classes
+            .iter()
+            .zip(&self.cache)
+            .zip(out.iter_mut())
+        {
             let mut maha = 0.0;
             for i in 0..d {
                 let mut s = 0.0;
@@ -312,7 +386,10 @@ impl SlipModel {
     /// ```
     pub fn predict(&self, features: &[f64], slope_deg: f64) -> Result<SlipPrediction> {
         if !slope_deg.is_finite() {
-            return Err(LearnError::NonFinite { what: "slope_deg", index: 0 });
+            return Err(LearnError::NonFinite {
+                what: "slope_deg",
+                index: 0,
+            });
         }
         let mut probs = [0.0; MAX_CLASSES];
         self.class_probs(features, &mut probs)?;
@@ -335,14 +412,29 @@ impl SlipModel {
             second += probs[j] * (c.slip_var_pct2 + s * s);
         }
         let var = (second - mean * mean).max(0.0);
-        Ok(SlipPrediction { class, class_prob: probs[class], slip_pct: curve_class, slip_mean_pct: mean, slip_std_pct: var.sqrt() })
+        Ok(SlipPrediction {
+            class,
+            class_prob: probs[class],
+            slip_pct: curve_class,
+            slip_mean_pct: mean,
+            slip_std_pct: var.sqrt(),
+        })
     }
 
     /// Joint posterior P(j | x, y, z) of a labelled training-style sample (vision and slip,
     /// including the outlier component when present), into `out` (length n_classes).
-    pub fn responsibilities(&self, features: &[f64], slope_deg: f64, slip_pct: f64, out: &mut [f64]) -> Result<()> {
+    pub fn responsibilities(
+        &self,
+        features: &[f64],
+        slope_deg: f64,
+        slip_pct: f64,
+        out: &mut [f64],
+    ) -> Result<()> {
         if !(slope_deg.is_finite() && slip_pct.is_finite()) {
-            return Err(LearnError::NonFinite { what: "slope_deg/slip_pct", index: 0 });
+            return Err(LearnError::NonFinite {
+                what: "slope_deg/slip_pct",
+                index: 0,
+            });
         }
         self.vision_log_joint(features, out)?;
         let k = self.n_classes();
@@ -373,7 +465,9 @@ impl SlipModel {
 
     /// Predicts every sample of a data set.
     pub fn predict_dataset(&self, dataset: &SlipDataset) -> Result<Vec<SlipPrediction>> {
-        (0..dataset.len()).map(|i| self.predict(dataset.features_of(i), dataset.slope_deg()[i])).collect()
+        (0..dataset.len())
+            .map(|i| self.predict(dataset.features_of(i), dataset.slope_deg()[i]))
+            .collect()
     }
 
     /// Model as pretty JSON text (format version [`MODEL_FORMAT_VERSION`]).
@@ -383,13 +477,18 @@ impl SlipModel {
 
     /// Parses and validates a model from JSON text (rejects wrong version or shapes).
     pub fn from_json(text: &str) -> Result<Self> {
-        let v: serde_json::Value = serde_json::from_str(text).map_err(|e| LearnError::Json(e.to_string()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| LearnError::Json(e.to_string()))?;
         if let Some(found) = v.get("version").and_then(|x| x.as_u64()) {
             if found != u64::from(MODEL_FORMAT_VERSION) {
-                return Err(LearnError::ModelVersion { found: found.min(u64::from(u32::MAX)) as u32, supported: MODEL_FORMAT_VERSION });
+                return Err(LearnError::ModelVersion {
+                    found: found.min(u64::from(u32::MAX)) as u32,
+                    supported: MODEL_FORMAT_VERSION,
+                });
             }
         }
-        let f: SlipModelFile = serde_json::from_value(v).map_err(|e| LearnError::Json(e.to_string()))?;
+        let f: SlipModelFile =
+            serde_json::from_value(v).map_err(|e| LearnError::Json(e.to_string()))?;
         SlipModel::try_from(f)
     }
 }
@@ -400,10 +499,30 @@ mod tests {
 
     fn toy() -> SlipModel {
         let classes = vec![
-            TerrainClass { prior: 0.5, mean: vec![0.0, 0.0], cov: vec![1.0, 0.0, 0.0, 1.0], theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, 5.0], slip_var_pct2: 4.0 },
-            TerrainClass { prior: 0.5, mean: vec![3.0, 0.0], cov: vec![1.0, 0.2, 0.2, 1.0], theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, 25.0], slip_var_pct2: 9.0 },
+            TerrainClass {
+                prior: 0.5,
+                mean: vec![0.0, 0.0],
+                cov: vec![1.0, 0.0, 0.0, 1.0],
+                theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, 5.0],
+                slip_var_pct2: 4.0,
+            },
+            TerrainClass {
+                prior: 0.5,
+                mean: vec![3.0, 0.0],
+                cov: vec![1.0, 0.2, 0.2, 1.0],
+                theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, 25.0],
+                slip_var_pct2: 9.0,
+            },
         ];
-        SlipModel::build(2, Basis::paper(), classes, None, None, TrainingSummary::default()).unwrap()
+        SlipModel::build(
+            2,
+            Basis::paper(),
+            classes,
+            None,
+            None,
+            TrainingSummary::default(),
+        )
+        .unwrap()
     }
 
     #[test]
@@ -418,8 +537,17 @@ mod tests {
 
     #[test]
     fn rejects_wrong_version() {
-        let text = toy().to_json().unwrap().replace("\"version\": 1", "\"version\": 2");
-        assert!(matches!(SlipModel::from_json(&text), Err(LearnError::ModelVersion { found: 2, supported: 1 })));
+        let text = toy()
+            .to_json()
+            .unwrap()
+            .replace("\"version\": 1", "\"version\": 2");
+        assert!(matches!(
+            SlipModel::from_json(&text),
+            Err(LearnError::ModelVersion {
+                found: 2,
+                supported: 1
+            })
+        ));
     }
 
     #[test]
@@ -431,8 +559,14 @@ mod tests {
         assert!(err.to_string().contains("theta 2 (want 6)"), "{err}");
         let mut v: serde_json::Value = serde_json::from_str(&toy().to_json().unwrap()).unwrap();
         v["classes"][1]["cov"] = serde_json::json!([1.0, 2.0, 2.0, 1.0]);
-        assert!(matches!(SlipModel::from_json(&v.to_string()), Err(LearnError::ModelShape { .. })));
-        assert!(matches!(SlipModel::from_json("{not json"), Err(LearnError::Json(_))));
+        assert!(matches!(
+            SlipModel::from_json(&v.to_string()),
+            Err(LearnError::ModelShape { .. })
+        ));
+        assert!(matches!(
+            SlipModel::from_json("{not json"),
+            Err(LearnError::Json(_))
+        ));
     }
 
     #[test]

@@ -3,6 +3,9 @@
 //! for a symmetric positive definite `A = M^T W M (+ ridge)` and `b = M^T W z`. Used for the
 //! paper's `theta_j >= 0` slip curves.
 
+// Index loops mirror the matrix formulas of the numeric kernels.
+#![allow(clippy::needless_range_loop)]
+
 use crate::linalg::{cholesky_in_place, cholesky_solve};
 
 /// Largest problem size (number of unknowns) supported.
@@ -14,8 +17,12 @@ pub fn nnls_gram(a: &[f64], b: &[f64], n: usize, max_iters: usize) -> Option<Vec
     if n > NNLS_MAX || a.len() != n * n || b.len() != n {
         return None;
     }
-    let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(f64::MIN_POSITIVE);
-    let tol = 1e-12 * scale * n as f64 * b.iter().fold(1.0f64, |m, v| m.max(v.abs())) / scale.max(1.0);
+    let scale = a
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(f64::MIN_POSITIVE);
+    let tol =
+        1e-12 * scale * n as f64 * b.iter().fold(1.0f64, |m, v| m.max(v.abs())) / scale.max(1.0);
     let mut x = vec![0.0; n];
     let mut passive = vec![false; n];
     let mut w = vec![0.0; n];
@@ -29,7 +36,12 @@ pub fn nnls_gram(a: &[f64], b: &[f64], n: usize, max_iters: usize) -> Option<Vec
         }
     };
     // Solve the unconstrained problem on the passive set; s is zero elsewhere.
-    let solve_passive = |passive: &[bool], s: &mut [f64], sub: &mut [f64], rhs: &mut [f64], idx: &mut [usize]| -> bool {
+    let solve_passive = |passive: &[bool],
+                         s: &mut [f64],
+                         sub: &mut [f64],
+                         rhs: &mut [f64],
+                         idx: &mut [usize]|
+     -> bool {
         let mut m = 0;
         for i in 0..n {
             if passive[i] {
@@ -177,14 +189,20 @@ mod tests {
             let x = nnls_gram(&a, &b, n, 100).unwrap();
             let xb = brute_force(&a, &b, n);
             assert!(x.iter().all(|v| *v >= 0.0));
-            if xb.iter().any(|v| *v == 0.0) {
+            if xb.contains(&0.0) {
                 n_with_active_constraint += 1;
             }
             for i in 0..n {
-                assert!((x[i] - xb[i]).abs() < 1e-8 * (1.0 + xb[i].abs()), "trial {trial}: {x:?} vs {xb:?}");
+                assert!(
+                    (x[i] - xb[i]).abs() < 1e-8 * (1.0 + xb[i].abs()),
+                    "trial {trial}: {x:?} vs {xb:?}"
+                );
             }
         }
-        assert!(n_with_active_constraint > 100, "too few problems exercised the constraint: {n_with_active_constraint}");
+        assert!(
+            n_with_active_constraint > 100,
+            "too few problems exercised the constraint: {n_with_active_constraint}"
+        );
     }
 
     #[test]

@@ -18,7 +18,9 @@ pub const MAX_CLASSES: usize = 12;
 pub const MAX_FEATURES: usize = 6;
 
 /// The three training scenarios of paper Table I.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, Default)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, Default,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Scenario {
     /// EM on vision only, then one slip curve per hard-assigned cluster.
@@ -32,7 +34,11 @@ pub enum Scenario {
 
 impl Scenario {
     /// All scenarios in Table I order.
-    pub const ALL: [Scenario; 3] = [Scenario::Unsupervised, Scenario::Automatic, Scenario::Supervised];
+    pub const ALL: [Scenario; 3] = [
+        Scenario::Unsupervised,
+        Scenario::Automatic,
+        Scenario::Supervised,
+    ];
     /// Lower-case name (`unsupervised`, `automatic`, `supervised`).
     pub fn name(self) -> &'static str {
         match self {
@@ -91,13 +97,20 @@ impl FromStr for ClassCount {
     /// Parses `N`, `auto` (1..=6) or `auto:MIN-MAX`.
     fn from_str(s: &str) -> std::result::Result<Self, ParamError> {
         let s = s.trim();
-        let bad = || ParamError::OutOfRange { field: "classes", value: s.to_string(), rule: "a positive integer, `auto` or `auto:MIN-MAX`" };
+        let bad = || ParamError::OutOfRange {
+            field: "classes",
+            value: s.to_string(),
+            rule: "a positive integer, `auto` or `auto:MIN-MAX`",
+        };
         if s == "auto" {
             return Ok(ClassCount::Auto { min: 1, max: 6 });
         }
         if let Some(r) = s.strip_prefix("auto:") {
             let (a, b) = r.split_once('-').ok_or_else(bad)?;
-            return Ok(ClassCount::Auto { min: a.parse().map_err(|_| bad())?, max: b.parse().map_err(|_| bad())? });
+            return Ok(ClassCount::Auto {
+                min: a.parse().map_err(|_| bad())?,
+                max: b.parse().map_err(|_| bad())?,
+            });
         }
         s.parse().map(ClassCount::Fixed).map_err(|_| bad())
     }
@@ -176,7 +189,10 @@ pub struct SlipEm;
 impl SlipEm {
     /// Default parameters with `n_classes` terrain classes.
     pub fn params(n_classes: usize) -> SlipEmParams {
-        SlipEmParams { classes: ClassCount::Fixed(n_classes), ..Default::default() }
+        SlipEmParams {
+            classes: ClassCount::Fixed(n_classes),
+            ..Default::default()
+        }
     }
 }
 
@@ -230,11 +246,19 @@ impl SlipEmParams {
 
     /// Validates every parameter; the error names the field, value and rule.
     pub fn check(&self) -> std::result::Result<SlipEmValidParams, ParamError> {
-        let range = |field: &'static str, value: String, rule: &'static str| Err(ParamError::OutOfRange { field, value, rule });
+        let range = |field: &'static str, value: String, rule: &'static str| {
+            Err(ParamError::OutOfRange { field, value, rule })
+        };
         match self.classes {
-            ClassCount::Fixed(k) if k == 0 || k > MAX_CLASSES => return range("classes", k.to_string(), "in 1..=12"),
+            ClassCount::Fixed(k) if k == 0 || k > MAX_CLASSES => {
+                return range("classes", k.to_string(), "in 1..=12")
+            }
             ClassCount::Auto { min, max } if min == 0 || max < min || max > MAX_CLASSES => {
-                return range("classes", format!("auto:{min}-{max}"), "auto:MIN-MAX with 1 <= MIN <= MAX <= 12")
+                return range(
+                    "classes",
+                    format!("auto:{min}-{max}"),
+                    "auto:MIN-MAX with 1 <= MIN <= MAX <= 12",
+                )
             }
             _ => {}
         }
@@ -244,7 +268,9 @@ impl SlipEmParams {
         if self.tol.is_nan() {
             return range("tol", "NaN".into(), "a number (<= 0 runs max_iters)");
         }
-        let needs_restarts = self.scenario != Scenario::Supervised && self.warm_start.is_none() && self.init_labels.is_none();
+        let needs_restarts = self.scenario != Scenario::Supervised
+            && self.warm_start.is_none()
+            && self.init_labels.is_none();
         if needs_restarts && self.n_restarts == 0 {
             return range("n_restarts", "0".into(), ">= 1");
         }
@@ -258,20 +284,34 @@ impl SlipEmParams {
             return range("cov_reg", self.cov_reg.to_string(), "finite and > 0");
         }
         if !(self.var_floor_pct2.is_finite() && self.var_floor_pct2 > 0.0) {
-            return range("var_floor_pct2", self.var_floor_pct2.to_string(), "finite and > 0");
+            return range(
+                "var_floor_pct2",
+                self.var_floor_pct2.to_string(),
+                "finite and > 0",
+            );
         }
         if !(self.outlier_init_frac > 0.0 && self.outlier_init_frac < 0.5) {
-            return range("outlier_init_frac", self.outlier_init_frac.to_string(), "in (0, 0.5)");
+            return range(
+                "outlier_init_frac",
+                self.outlier_init_frac.to_string(),
+                "in (0, 0.5)",
+            );
         }
         self.basis.check()?;
         if self.warm_start.is_some() && self.init_labels.is_some() {
-            return Err(ParamError::Conflict("warm_start and init_labels both set: choose one initialisation".into()));
+            return Err(ParamError::Conflict(
+                "warm_start and init_labels both set: choose one initialisation".into(),
+            ));
         }
         if self.warm_start.is_some() && matches!(self.classes, ClassCount::Auto { .. }) {
-            return Err(ParamError::Conflict("warm_start needs a fixed class count (the warm model's)".into()));
+            return Err(ParamError::Conflict(
+                "warm_start needs a fixed class count (the warm model's)".into(),
+            ));
         }
         if self.init_labels.is_some() && matches!(self.classes, ClassCount::Auto { .. }) {
-            return Err(ParamError::Conflict("init_labels needs a fixed class count".into()));
+            return Err(ParamError::Conflict(
+                "init_labels needs a fixed class count".into(),
+            ));
         }
         Ok(SlipEmValidParams(self.clone()))
     }
@@ -331,7 +371,10 @@ mod tests {
     }
     #[test]
     fn test_invalid_classes_auto_range() {
-        rejects(SlipEm::params(3).classes(ClassCount::Auto { min: 4, max: 2 }), "classes");
+        rejects(
+            SlipEm::params(3).classes(ClassCount::Auto { min: 4, max: 2 }),
+            "classes",
+        );
     }
     #[test]
     fn test_invalid_max_iters() {
@@ -359,11 +402,17 @@ mod tests {
     }
     #[test]
     fn test_invalid_var_floor() {
-        rejects(SlipEm::params(3).var_floor_pct2(f64::INFINITY), "var_floor_pct2");
+        rejects(
+            SlipEm::params(3).var_floor_pct2(f64::INFINITY),
+            "var_floor_pct2",
+        );
     }
     #[test]
     fn test_invalid_outlier_init() {
-        rejects(SlipEm::params(3).outlier_init_frac(0.7), "outlier_init_frac");
+        rejects(
+            SlipEm::params(3).outlier_init_frac(0.7),
+            "outlier_init_frac",
+        );
     }
     #[test]
     fn test_invalid_basis_scale() {
@@ -380,18 +429,27 @@ mod tests {
     #[test]
     fn test_invalid_basis_too_long() {
         let mut b = Basis::paper();
-        b.functions.extend([crate::basis::BasisFn::Cube, crate::basis::BasisFn::Sqrt, crate::basis::BasisFn::Cube]);
+        b.functions.extend([
+            crate::basis::BasisFn::Cube,
+            crate::basis::BasisFn::Sqrt,
+            crate::basis::BasisFn::Cube,
+        ]);
         rejects(SlipEm::params(3).basis(b), "basis.functions");
     }
     #[test]
     fn test_invalid_conflicting_inits() {
-        let p = SlipEm::params(2).init_labels(Some(vec![0, 1])).classes(ClassCount::Auto { min: 1, max: 3 });
+        let p = SlipEm::params(2)
+            .init_labels(Some(vec![0, 1]))
+            .classes(ClassCount::Auto { min: 1, max: 3 });
         assert!(matches!(p.check(), Err(ParamError::Conflict(_))));
     }
     #[test]
     fn parses_class_counts_and_scenarios() {
         assert_eq!("4".parse::<ClassCount>().unwrap(), ClassCount::Fixed(4));
-        assert_eq!("auto:2-5".parse::<ClassCount>().unwrap(), ClassCount::Auto { min: 2, max: 5 });
+        assert_eq!(
+            "auto:2-5".parse::<ClassCount>().unwrap(),
+            ClassCount::Auto { min: 2, max: 5 }
+        );
         assert!("x".parse::<ClassCount>().is_err());
         assert_eq!("human".parse::<Scenario>().unwrap(), Scenario::Supervised);
         assert!("magic".parse::<Scenario>().is_err());

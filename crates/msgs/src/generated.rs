@@ -2,6 +2,12 @@
 // Do not edit: run `SLIPMAP_REGEN=1 cargo test -p slipmap-msgs --test codegen`.
 
 #![allow(clippy::derivable_impls)]
+// Docs are the ROS .msg comments verbatim ([m], URLs, HTML).
+#![allow(
+    rustdoc::broken_intra_doc_links,
+    rustdoc::bare_urls,
+    rustdoc::invalid_html_tags
+)]
 
 /// Types of the ROS 2 package `builtin_interfaces`.
 pub mod builtin_interfaces {

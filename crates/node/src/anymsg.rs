@@ -11,6 +11,9 @@ use slipmap_msgs::{
 use crate::error::{NodeError, Result};
 
 /// A sensor, odometry, transform or clock message of a known ROS 2 type.
+// Messages are moved once from the source to the publisher; boxing the large variants would
+// add an allocation per message for no gain.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum AnyMsg {
     /// `sensor_msgs/msg/Image` (mono8, rgb8, bgr8).

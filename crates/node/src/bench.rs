@@ -8,7 +8,9 @@ use ros2_client::NodeOptions;
 use slipmap_msgs::nav_msgs::OccupancyGrid;
 use slipmap_msgs::RosMessage;
 
-use crate::dds::{message_type_name, qos_latched, ros_name, start_node, BoundedPublisher, DdsConfig};
+use crate::dds::{
+    message_type_name, qos_latched, ros_name, start_node, BoundedPublisher, DdsConfig,
+};
 use crate::error::{NodeError, Result};
 use crate::rss::rss_kb;
 
@@ -64,7 +66,12 @@ pub fn costmap_memory_run(
         });
     }
     let ctx = dds.context()?;
-    let mut node = start_node(&ctx, "/", "slipmap_bench", NodeOptions::new().enable_rosout(false))?;
+    let mut node = start_node(
+        &ctx,
+        "/",
+        "slipmap_bench",
+        NodeOptions::new().enable_rosout(false),
+    )?;
     let topic = "/slipmap/bench_costmap";
     let mut bounded = None;
     let mut plain = None;

@@ -70,9 +70,9 @@ impl DdsConfig {
         if self.localhost_only {
             builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
         }
-        let dp = builder
-            .build()
-            .map_err(|e| NodeError::Dds(format!("participant on domain {}: {e}", self.domain_id)))?;
+        let dp = builder.build().map_err(|e| {
+            NodeError::Dds(format!("participant on domain {}: {e}", self.domain_id))
+        })?;
         Context::from_domain_participant(dp).map_err(|e| NodeError::Dds(format!("context: {e}")))
     }
 }
@@ -101,7 +101,12 @@ pub fn block_on<F: Future>(fut: F) -> F::Output {
 
 /// Creates a node and starts its spinner (discovery, graph events, parameter services) on a
 /// background thread; the spinner stops when the node is dropped.
-pub fn start_node(context: &Context, namespace: &str, name: &str, options: NodeOptions) -> Result<Node> {
+pub fn start_node(
+    context: &Context,
+    namespace: &str,
+    name: &str,
+    options: NodeOptions,
+) -> Result<Node> {
     let node_name = NodeName::new(namespace, name)
         .map_err(|e| NodeError::Dds(format!("node name {namespace}/{name}: {e:?}")))?;
     let mut node = context
@@ -151,7 +156,9 @@ pub fn message_type_name(type_name: &str) -> Result<MessageTypeName> {
         [pkg, "msg", ty] | [pkg, ty] if !pkg.is_empty() && !ty.is_empty() => {
             Ok(MessageTypeName::new(pkg, ty))
         }
-        _ => Err(NodeError::Dds(format!("type name `{type_name}`: expected pkg/msg/Type"))),
+        _ => Err(NodeError::Dds(format!(
+            "type name `{type_name}`: expected pkg/msg/Type"
+        ))),
     }
 }
 
@@ -213,7 +220,9 @@ impl<M: Serialize + Clone> BoundedPublisher<M> {
         let dds_qos = rustdds::QosPolicies::from(&qos).modify_by(&limits);
         ros_name(topic)?;
         if !topic.starts_with('/') {
-            return Err(NodeError::Dds(format!("topic `{topic}` must be resolved (absolute)")));
+            return Err(NodeError::Dds(format!(
+                "topic `{topic}` must be resolved (absolute)"
+            )));
         }
         let dds_name = format!("rt{topic}");
         let t = context
@@ -250,7 +259,9 @@ impl<M: Serialize + Clone> BoundedPublisher<M> {
 
     /// Number of matched subscriptions (needs the node's spinner).
     pub fn subscriber_count(&self, node: &Node) -> usize {
-        self.publisher.get_subscription_count(node)
+        // Discovered readers on this topic (ros2-client's per-writer count logs an error for
+        // every call made before the first match).
+        node.subscription_count(&self.topic)
     }
 
     /// Publishes `msg` if a subscriber is matched; otherwise holds it (latched topics) or drops
@@ -315,8 +326,10 @@ mod tests {
     use std::collections::BTreeMap;
 
     fn cfg(vars: &[(&str, &str)]) -> Result<DdsConfig> {
-        let m: BTreeMap<String, String> =
-            vars.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let m: BTreeMap<String, String> = vars
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
         DdsConfig::from_vars(|k| m.get(k).cloned())
     }
 
@@ -332,7 +345,11 @@ mod tests {
         let c = cfg(&[("ROS_DOMAIN_ID", "42"), ("ROS_LOCALHOST_ONLY", "1")]).unwrap();
         assert_eq!((c.domain_id, c.localhost_only), (42, true));
         assert!(!cfg(&[("ROS_LOCALHOST_ONLY", "0")]).unwrap().localhost_only);
-        assert!(cfg(&[("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")]).unwrap().localhost_only);
+        assert!(
+            cfg(&[("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")])
+                .unwrap()
+                .localhost_only
+        );
         assert_eq!(cfg(&[("ROS_DOMAIN_ID", " ")]).unwrap().domain_id, 0);
         assert_eq!(cfg(&[("ROS_DOMAIN_ID", "232")]).unwrap().domain_id, 232);
         assert!(cfg(&[("ROS_DOMAIN_ID", "233")]).is_err());

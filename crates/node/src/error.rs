@@ -33,7 +33,9 @@ pub enum NodeError {
         why: String,
     },
     /// Creating DDS entities (participant, topics, readers, writers, services) failed.
-    #[error("DDS: {0} (on one host at most 12 participants share a domain; try another ROS_DOMAIN_ID)")]
+    #[error(
+        "DDS: {0} (on one host at most 12 participants share a domain; try another ROS_DOMAIN_ID)"
+    )]
     Dds(String),
     /// A file could not be read or written.
     #[error("{path}: {source}")]

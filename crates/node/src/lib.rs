@@ -5,11 +5,33 @@
 
 pub mod anymsg;
 pub mod bench;
+pub mod config;
 pub mod dds;
 pub mod error;
 pub mod params_file;
 pub mod play;
 pub mod ros_args;
 pub mod rss;
+pub mod runtime;
 
 pub use error::{NodeError, Result};
+
+/// Runs the node from a full command line (program arguments without the program name, e.g.
+/// `--ros-args --params-file config/slipmap.yaml -p seed:=3`), with `ROS_DOMAIN_ID` and
+/// `ROS_LOCALHOST_ONLY` from the environment, until the process is stopped.
+pub fn run_from_args<I, S>(args: I) -> Result<()>
+where
+    I: IntoIterator<Item = S>,
+    S: Into<String>,
+{
+    let ros_args = ros_args::RosArgs::parse(args)?;
+    if let Some(extra) = ros_args.unparsed.first() {
+        return Err(NodeError::RosArgs(format!(
+            "unexpected argument `{extra}` before `--ros-args` (the node takes only ROS arguments)"
+        )));
+    }
+    let cfg = config::NodeConfig::from_ros_args(&ros_args, dds::DdsConfig::from_env()?)?;
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    runtime::run(cfg, stop)
+}
+pub use ros2_client;

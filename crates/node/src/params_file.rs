@@ -106,7 +106,11 @@ pub fn node_pattern_matches(pattern: &str, fqn: &str) -> bool {
         .split('/')
         .filter(|t| !t.is_empty())
         .collect();
-    let name: Vec<&str> = fqn.trim_matches('/').split('/').filter(|t| !t.is_empty()).collect();
+    let name: Vec<&str> = fqn
+        .trim_matches('/')
+        .split('/')
+        .filter(|t| !t.is_empty())
+        .collect();
     glob_tokens(&pat, &name)
 }
 
@@ -155,7 +159,10 @@ robot1:
                 ("use_sim_time".into(), ParameterValue::Boolean(false)),
                 ("seed".into(), ParameterValue::Integer(1)),
                 ("seed".into(), ParameterValue::Integer(7)),
-                ("topics.costmap".into(), ParameterValue::String("/slipmap/costmap2".into())),
+                (
+                    "topics.costmap".into(),
+                    ParameterValue::String("/slipmap/costmap2".into())
+                ),
                 ("cell_m".into(), ParameterValue::Double(0.4)),
                 (
                     "basis".into(),
@@ -168,8 +175,15 @@ robot1:
     #[test]
     fn namespaced_nodes_match_nested_and_wildcard_sections() {
         let p = parse_params_yaml(FILE, "/robot1/slipmap").unwrap();
-        let seeds: Vec<_> = p.iter().filter(|(n, _)| n == "seed").map(|(_, v)| v.clone()).collect();
-        assert_eq!(seeds, vec![ParameterValue::Integer(1), ParameterValue::Integer(11)]);
+        let seeds: Vec<_> = p
+            .iter()
+            .filter(|(n, _)| n == "seed")
+            .map(|(_, v)| v.clone())
+            .collect();
+        assert_eq!(
+            seeds,
+            vec![ParameterValue::Integer(1), ParameterValue::Integer(11)]
+        );
     }
 
     #[test]
@@ -188,11 +202,9 @@ robot1:
         assert!(parse_params_yaml("- a\n- b\n", "/slipmap").is_err());
         assert!(parse_params_yaml("slipmap:\n  ros__parameters: 3\n", "/slipmap").is_err());
         assert!(parse_params_yaml("slipmap: [\n", "/slipmap").is_err());
-        assert!(parse_params_yaml(
-            "slipmap:\n  ros__parameters:\n    a: [1, x]\n",
-            "/slipmap"
-        )
-        .is_err());
+        assert!(
+            parse_params_yaml("slipmap:\n  ros__parameters:\n    a: [1, x]\n", "/slipmap").is_err()
+        );
         assert_eq!(parse_params_yaml("", "/slipmap").unwrap(), vec![]);
         let missing = load_params_file(Path::new("/nonexistent/p.yaml"), "/slipmap");
         assert!(matches!(missing, Err(NodeError::Io { .. })));

@@ -91,6 +91,8 @@ pub struct PlayReport {
 }
 
 /// A publisher for one topic of one of the [`AnyMsg`] types.
+// One outlet per topic, created once: the size difference between variants costs nothing.
+#[allow(clippy::large_enum_variant)]
 enum Outlet {
     Image(BoundedPublisher<slipmap_msgs::sensor_msgs::Image>),
     CameraInfo(BoundedPublisher<slipmap_msgs::sensor_msgs::CameraInfo>),
@@ -126,7 +128,9 @@ impl Outlet {
         let depth = depth_of(&qos);
         let ty = msg.type_name();
         Ok(match msg {
-            AnyMsg::Image(_) => Outlet::Image(BoundedPublisher::new(ctx, node, topic, ty, qos, depth)?),
+            AnyMsg::Image(_) => {
+                Outlet::Image(BoundedPublisher::new(ctx, node, topic, ty, qos, depth)?)
+            }
             AnyMsg::CameraInfo(_) => {
                 Outlet::CameraInfo(BoundedPublisher::new(ctx, node, topic, ty, qos, depth)?)
             }
@@ -141,7 +145,9 @@ impl Outlet {
             AnyMsg::Disparity(_) => {
                 Outlet::Disparity(BoundedPublisher::new(ctx, node, topic, ty, qos, depth)?)
             }
-            AnyMsg::Clock(_) => Outlet::Clock(BoundedPublisher::new(ctx, node, topic, ty, qos, depth)?),
+            AnyMsg::Clock(_) => {
+                Outlet::Clock(BoundedPublisher::new(ctx, node, topic, ty, qos, depth)?)
+            }
         })
     }
 
@@ -240,7 +246,10 @@ where
     let clock_topic = "/clock".to_string();
     if publish_clock {
         let tick = AnyMsg::Clock(Clock::default());
-        outlets.insert(clock_topic.clone(), Outlet::create(&ctx, &mut node, &clock_topic, &tick)?);
+        outlets.insert(
+            clock_topic.clone(),
+            Outlet::create(&ctx, &mut node, &clock_topic, &tick)?,
+        );
     }
     if opts.wait_for_subscribers_s > 0.0 {
         let deadline = Instant::now() + Duration::from_secs_f64(opts.wait_for_subscribers_s);
@@ -254,7 +263,10 @@ where
                 break;
             }
             if Instant::now() >= deadline {
-                tracing::warn!(?waiting, "starting playback without subscribers on these topics");
+                tracing::warn!(
+                    ?waiting,
+                    "starting playback without subscribers on these topics"
+                );
                 break;
             }
             std::thread::sleep(Duration::from_millis(20));
@@ -365,11 +377,20 @@ mod tests {
     fn qos_per_message_kind() {
         use ros2_client::qos::{Durability, Reliability};
         let odom = AnyMsg::Odometry(Default::default());
-        assert!(matches!(input_qos("/vo/odom", &odom).reliability, Reliability::Reliable { .. }));
+        assert!(matches!(
+            input_qos("/vo/odom", &odom).reliability,
+            Reliability::Reliable { .. }
+        ));
         let img = AnyMsg::Image(Default::default());
-        assert_eq!(input_qos("/stereo/left/image_rect", &img).reliability, Reliability::BestEffort);
+        assert_eq!(
+            input_qos("/stereo/left/image_rect", &img).reliability,
+            Reliability::BestEffort
+        );
         let tf = AnyMsg::Tf(Default::default());
-        assert_eq!(input_qos("/tf_static", &tf).durability, Durability::TransientLocal);
+        assert_eq!(
+            input_qos("/tf_static", &tf).durability,
+            Durability::TransientLocal
+        );
         assert_eq!(input_qos("/tf", &tf).durability, Durability::Volatile);
     }
 }

@@ -215,8 +215,8 @@ pub fn parse_param(spec: &str) -> Result<ParamOverride> {
     } else {
         serde_yaml::from_str(&raw).unwrap_or(serde_yaml::Value::String(raw.clone()))
     };
-    let value = yaml_to_param(&yaml)
-        .map_err(|why| NodeError::RosArgs(format!("-p {spec}: {why}")))?;
+    let value =
+        yaml_to_param(&yaml).map_err(|why| NodeError::RosArgs(format!("-p {spec}: {why}")))?;
     Ok(ParamOverride {
         node,
         name: name.replace('/', "."),
@@ -289,7 +289,8 @@ pub fn normalise_namespace(ns: &str) -> Result<String> {
             return Err(NodeError::RosArgs(format!("namespace `{ns}`: empty token")));
         }
         if !token.is_empty() {
-            check_token(token).map_err(|why| NodeError::RosArgs(format!("namespace `{ns}`: {why}")))?;
+            check_token(token)
+                .map_err(|why| NodeError::RosArgs(format!("namespace `{ns}`: {why}")))?;
         }
     }
     Ok(abs)
@@ -400,7 +401,10 @@ mod tests {
              --remap c:=d -r __ns:=/robot1 -r __node:=slip2 --params-file b.yaml -- tail",
         )
         .unwrap();
-        assert_eq!(a.params_files, vec![PathBuf::from("a.yaml"), PathBuf::from("b.yaml")]);
+        assert_eq!(
+            a.params_files,
+            vec![PathBuf::from("a.yaml"), PathBuf::from("b.yaml")]
+        );
         assert_eq!(a.params.len(), 2);
         assert_eq!(a.params[0].value, ParameterValue::Integer(1));
         assert_eq!(a.params[1].value, ParameterValue::Double(2.5));
@@ -418,10 +422,16 @@ mod tests {
         assert_eq!(v("a:=1e3"), ParameterValue::Double(1000.0));
         assert_eq!(v("a:=hello"), ParameterValue::String("hello".into()));
         assert_eq!(v("a:='42'"), ParameterValue::String("42".into()));
-        assert_eq!(v("a:=/slipmap/costmap"), ParameterValue::String("/slipmap/costmap".into()));
+        assert_eq!(
+            v("a:=/slipmap/costmap"),
+            ParameterValue::String("/slipmap/costmap".into())
+        );
         assert_eq!(v("a:=[1,2,3]"), ParameterValue::IntegerArray(vec![1, 2, 3]));
         assert_eq!(v("a:=[1.5,2]"), ParameterValue::DoubleArray(vec![1.5, 2.0]));
-        assert_eq!(v("a:=[a,b]"), ParameterValue::StringArray(vec!["a".into(), "b".into()]));
+        assert_eq!(
+            v("a:=[a,b]"),
+            ParameterValue::StringArray(vec!["a".into(), "b".into()])
+        );
         assert_eq!(v("a:="), ParameterValue::String(String::new()));
         assert!(parse_param("a:=[1,x]").is_err());
         assert!(parse_param("a:={b: 1}").is_err());
@@ -433,8 +443,14 @@ mod tests {
         assert_eq!(p.node.as_deref(), Some("slipmap"));
         assert_eq!(p.name, "topics.costmap");
         let a = parse("--ros-args -p other:k:=1 -p slipmap:k:=2 -p k:=3").unwrap();
-        let mine: Vec<_> = a.params_for("slipmap", "/slipmap").map(|p| p.value.clone()).collect();
-        assert_eq!(mine, vec![ParameterValue::Integer(2), ParameterValue::Integer(3)]);
+        let mine: Vec<_> = a
+            .params_for("slipmap", "/slipmap")
+            .map(|p| p.value.clone())
+            .collect();
+        assert_eq!(
+            mine,
+            vec![ParameterValue::Integer(2), ParameterValue::Integer(3)]
+        );
     }
 
     #[test]
@@ -489,8 +505,14 @@ mod tests {
         assert_eq!(resolve_name("/x/y", "/ns", "n").unwrap(), "/x/y");
         assert_eq!(resolve_name("x", "/ns", "n").unwrap(), "/ns/x");
         assert_eq!(resolve_name("x", "/", "n").unwrap(), "/x");
-        assert_eq!(resolve_name("~/save_model", "/", "slipmap").unwrap(), "/slipmap/save_model");
-        assert_eq!(resolve_name("~/save_model", "/r1", "slipmap").unwrap(), "/r1/slipmap/save_model");
+        assert_eq!(
+            resolve_name("~/save_model", "/", "slipmap").unwrap(),
+            "/slipmap/save_model"
+        );
+        assert_eq!(
+            resolve_name("~/save_model", "/r1", "slipmap").unwrap(),
+            "/r1/slipmap/save_model"
+        );
         assert!(resolve_name("x/", "/", "n").is_err());
         assert!(resolve_name("a//b", "/", "n").is_err());
         assert!(resolve_name("/1a", "/", "n").is_err());
@@ -505,7 +527,10 @@ mod tests {
         .unwrap();
         let r = a.remapper("/robot", "slipmap").unwrap();
         assert_eq!(r.resolve("/stereo/left/image_rect").unwrap(), "/cam/left");
-        assert_eq!(r.resolve("/stereo/right/image_rect").unwrap(), "/stereo/right/image_rect");
+        assert_eq!(
+            r.resolve("/stereo/right/image_rect").unwrap(),
+            "/stereo/right/image_rect"
+        );
         // `odom` resolves to /robot/odom on both sides of the rule.
         assert_eq!(r.resolve("odom").unwrap(), "/vo");
         assert_eq!(r.resolve("/odom").unwrap(), "/odom");

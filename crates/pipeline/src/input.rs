@@ -180,7 +180,11 @@ impl Input {
             Input::Imu(m) => m.header.stamp.to_nanos(),
             Input::GlobalPose(m) => m.header.stamp.to_nanos(),
             Input::WheelOdom(m) | Input::VoOdom(m) => m.header.stamp.to_nanos(),
-            Input::Tf(m) | Input::TfStatic(m) => m.transforms.first().map(|t| t.header.stamp.to_nanos()).unwrap_or(0),
+            Input::Tf(m) | Input::TfStatic(m) => m
+                .transforms
+                .first()
+                .map(|t| t.header.stamp.to_nanos())
+                .unwrap_or(0),
             Input::Clock(m) => m.clock.to_nanos(),
         }
     }
@@ -212,7 +216,9 @@ impl Picture {
                 let (w, h) = c.dimensions();
                 let mut g = GrayImage::new(w, h);
                 for (d, s) in g.pixels_mut().zip(c.pixels()) {
-                    let y = (77 * u32::from(s[0]) + 150 * u32::from(s[1]) + 29 * u32::from(s[2]) + 128) >> 8;
+                    let y =
+                        (77 * u32::from(s[0]) + 150 * u32::from(s[1]) + 29 * u32::from(s[2]) + 128)
+                            >> 8;
                     d[0] = y.min(255) as u8;
                 }
                 g
@@ -242,7 +248,9 @@ impl TryFrom<&Image> for ImageFrame {
         if w == 0 || h == 0 || m.step < w.saturating_mul(ch) {
             return Err(DropReason::BadImageSize);
         }
-        let need = (m.step as usize).checked_mul(h as usize).ok_or(DropReason::BadImageSize)?;
+        let need = (m.step as usize)
+            .checked_mul(h as usize)
+            .ok_or(DropReason::BadImageSize)?;
         if m.data.len() < need {
             return Err(DropReason::BadImageSize);
         }
@@ -262,7 +270,10 @@ impl TryFrom<&Image> for ImageFrame {
             }
             Picture::Rgb(RgbImage::from_raw(w, h, buf).ok_or(DropReason::BadImageSize)?)
         };
-        Ok(ImageFrame { frame_id: m.header.frame_id.clone(), picture: Arc::new(picture) })
+        Ok(ImageFrame {
+            frame_id: m.header.frame_id.clone(),
+            picture: Arc::new(picture),
+        })
     }
 }
 
@@ -277,7 +288,7 @@ pub struct CameraModel {
     pub height_px: u32,
     /// Intrinsics K, row-major.
     pub k: [f64; 9],
-    /// Projection P, row-major (P[3] = -fx * baseline for the right camera).
+    /// Projection P, row-major (`P[3]` = -fx * baseline for the right camera).
     pub p: [f64; 12],
 }
 
@@ -290,7 +301,13 @@ impl TryFrom<&CameraInfo> for CameraModel {
         if !(m.k[0] > 0.0 && m.k[4] > 0.0) || m.width == 0 || m.height == 0 {
             return Err(DropReason::BadCameraInfo);
         }
-        Ok(CameraModel { frame_id: m.header.frame_id.clone(), width_px: m.width, height_px: m.height, k: m.k, p: m.p })
+        Ok(CameraModel {
+            frame_id: m.header.frame_id.clone(),
+            width_px: m.width,
+            height_px: m.height,
+            k: m.k,
+            p: m.p,
+        })
     }
 }
 
@@ -325,7 +342,8 @@ impl TryFrom<&DisparityImage> for DisparityFrame {
             return Err(DropReason::BadCameraInfo);
         }
         let (w, h) = (img.width as usize, img.height as usize);
-        if w == 0 || h == 0 || (img.step as usize) < 4 * w || img.data.len() < img.step as usize * h {
+        if w == 0 || h == 0 || (img.step as usize) < 4 * w || img.data.len() < img.step as usize * h
+        {
             return Err(DropReason::BadImageSize);
         }
         let mut d = Vec::with_capacity(w * h);
@@ -333,7 +351,11 @@ impl TryFrom<&DisparityImage> for DisparityFrame {
             let row = &img.data[r * img.step as usize..];
             for c in 0..w {
                 let b = [row[4 * c], row[4 * c + 1], row[4 * c + 2], row[4 * c + 3]];
-                d.push(if img.is_bigendian != 0 { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) });
+                d.push(if img.is_bigendian != 0 {
+                    f32::from_be_bytes(b)
+                } else {
+                    f32::from_le_bytes(b)
+                });
             }
         }
         Ok(DisparityFrame {
@@ -357,7 +379,12 @@ pub fn unit_quaternion(q: &geometry_msgs::Quaternion) -> Option<UnitQuaternion<f
     if n < 1e-6 {
         return None;
     }
-    Some(UnitQuaternion::from_quaternion(Quaternion::new(q.w / n, q.x / n, q.y / n, q.z / n)))
+    Some(UnitQuaternion::from_quaternion(Quaternion::new(
+        q.w / n,
+        q.x / n,
+        q.y / n,
+        q.z / n,
+    )))
 }
 
 /// An attitude sample (world_from_body rotation) for gravity levelling.
@@ -374,14 +401,18 @@ impl TryFrom<&Imu> for Attitude {
         if m.orientation_covariance[0] == -1.0 {
             return Err(DropReason::NonFinite);
         }
-        unit_quaternion(&m.orientation).map(|q| Attitude { world_from_body: q }).ok_or(DropReason::NonFinite)
+        unit_quaternion(&m.orientation)
+            .map(|q| Attitude { world_from_body: q })
+            .ok_or(DropReason::NonFinite)
     }
 }
 
 impl TryFrom<&PoseStamped> for Attitude {
     type Error = DropReason;
     fn try_from(m: &PoseStamped) -> Result<Self, DropReason> {
-        unit_quaternion(&m.pose.orientation).map(|q| Attitude { world_from_body: q }).ok_or(DropReason::NonFinite)
+        unit_quaternion(&m.pose.orientation)
+            .map(|q| Attitude { world_from_body: q })
+            .ok_or(DropReason::NonFinite)
     }
 }
 
@@ -405,7 +436,10 @@ pub fn isometry(p: &geometry_msgs::Pose) -> Option<Isometry3<f64>> {
         return None;
     }
     let q = unit_quaternion(&p.orientation)?;
-    Some(Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), q))
+    Some(Isometry3::from_parts(
+        Translation3::new(t[0], t[1], t[2]),
+        q,
+    ))
 }
 
 impl TryFrom<&Odometry> for OdomSample {
@@ -459,18 +493,38 @@ mod tests {
 
     #[test]
     fn image_encodings() {
-        let mut m = Image { width: 2, height: 1, step: 6, encoding: "bgr8".into(), data: vec![1, 2, 3, 4, 5, 6], ..Default::default() };
+        let mut m = Image {
+            width: 2,
+            height: 1,
+            step: 6,
+            encoding: "bgr8".into(),
+            data: vec![1, 2, 3, 4, 5, 6],
+            ..Default::default()
+        };
         let f = ImageFrame::try_from(&m).unwrap();
         match &*f.picture {
             Picture::Rgb(i) => assert_eq!(i.as_raw(), &vec![3, 2, 1, 6, 5, 4]),
             Picture::Gray(_) => panic!("expected rgb"),
         }
         m.encoding = "16UC1".into();
-        assert_eq!(ImageFrame::try_from(&m).unwrap_err(), DropReason::BadEncoding);
+        assert_eq!(
+            ImageFrame::try_from(&m).unwrap_err(),
+            DropReason::BadEncoding
+        );
         m.encoding = "rgb8".into();
         m.data.pop();
-        assert_eq!(ImageFrame::try_from(&m).unwrap_err(), DropReason::BadImageSize);
-        let g = Image { width: 2, height: 2, step: 3, encoding: "mono8".into(), data: vec![1, 2, 0, 3, 4, 0], ..Default::default() };
+        assert_eq!(
+            ImageFrame::try_from(&m).unwrap_err(),
+            DropReason::BadImageSize
+        );
+        let g = Image {
+            width: 2,
+            height: 2,
+            step: 3,
+            encoding: "mono8".into(),
+            data: vec![1, 2, 0, 3, 4, 0],
+            ..Default::default()
+        };
         match &*ImageFrame::try_from(&g).unwrap().picture {
             Picture::Gray(i) => assert_eq!(i.as_raw(), &vec![1, 2, 3, 4]),
             Picture::Rgb(_) => panic!("expected grey"),
@@ -479,7 +533,13 @@ mod tests {
 
     #[test]
     fn nan_odometry_is_refused() {
-        let mut m = Odometry { header: Header { frame_id: "odom".into(), ..Default::default() }, ..Default::default() };
+        let mut m = Odometry {
+            header: Header {
+                frame_id: "odom".into(),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         m.pose.pose.orientation.w = 1.0;
         assert!(OdomSample::try_from(&m).is_ok());
         m.twist.twist.linear.x = f64::NAN;
@@ -494,11 +554,21 @@ mod tests {
 
     #[test]
     fn camera_info_checks() {
-        let mut c = CameraInfo { width: 640, height: 480, ..Default::default() };
-        assert_eq!(CameraModel::try_from(&c).unwrap_err(), DropReason::BadCameraInfo);
+        let mut c = CameraInfo {
+            width: 640,
+            height: 480,
+            ..Default::default()
+        };
+        assert_eq!(
+            CameraModel::try_from(&c).unwrap_err(),
+            DropReason::BadCameraInfo
+        );
         c.k = [400.0, 0.0, 320.0, 0.0, 400.0, 240.0, 0.0, 0.0, 1.0];
         assert!(CameraModel::try_from(&c).is_ok());
         c.p[3] = f64::NAN;
-        assert_eq!(CameraModel::try_from(&c).unwrap_err(), DropReason::NonFinite);
+        assert_eq!(
+            CameraModel::try_from(&c).unwrap_err(),
+            DropReason::NonFinite
+        );
     }
 }

@@ -20,7 +20,14 @@ use crate::raster::{slip_to_cost, slip_to_speed_pct, WindowGeometry};
 pub const SPEED_FILTER_PERCENT: u8 = 1;
 
 /// Grid-map layers, in publication order.
-pub const GRID_MAP_LAYERS: [&str; 6] = ["slip_mean_pct", "slip_std_pct", "terrain_class", "class_prob", "slope_deg", "samples"];
+pub const GRID_MAP_LAYERS: [&str; 6] = [
+    "slip_mean_pct",
+    "slip_std_pct",
+    "terrain_class",
+    "class_prob",
+    "slope_deg",
+    "samples",
+];
 
 /// One message to publish.
 #[derive(Debug, Clone, PartialEq)]
@@ -80,7 +87,13 @@ impl OutputMsg {
 
     /// True for latched topics (transient local: costmap, model, filter info).
     pub fn latched(&self) -> bool {
-        matches!(self, OutputMsg::Costmap(_) | OutputMsg::Model(_) | OutputMsg::FilterInfo(_) | OutputMsg::SpeedMask(_))
+        matches!(
+            self,
+            OutputMsg::Costmap(_)
+                | OutputMsg::Model(_)
+                | OutputMsg::FilterInfo(_)
+                | OutputMsg::SpeedMask(_)
+        )
     }
 }
 
@@ -97,17 +110,29 @@ pub struct Output {
 
 /// A header with a stamp (ns) and frame.
 pub fn header(stamp_ns: i64, frame_id: &str) -> Header {
-    Header { stamp: Time::from_nanos(stamp_ns), frame_id: frame_id.to_string() }
+    Header {
+        stamp: Time::from_nanos(stamp_ns),
+        frame_id: frame_id.to_string(),
+    }
 }
 
 fn identity_quat() -> Quaternion {
-    Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }
+    Quaternion {
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+        w: 1.0,
+    }
 }
 
 impl Output {
     /// The sample output.
     pub fn sample(params: &Params, s: SlipSample) -> Self {
-        Output { topic: params.samples_topic.clone(), stamp_ns: s.header.stamp.to_nanos(), message: OutputMsg::Sample(s) }
+        Output {
+            topic: params.samples_topic.clone(),
+            stamp_ns: s.header.stamp.to_nanos(),
+            message: OutputMsg::Sample(s),
+        }
     }
 
     /// The filter info for Nav2's SpeedFilter (percent; speed = base + multiplier * mask).
@@ -119,7 +144,11 @@ impl Output {
             base: 0.0,
             multiplier: 1.0,
         };
-        Output { topic: params.filter_info_topic.clone(), stamp_ns, message: OutputMsg::FilterInfo(m) }
+        Output {
+            topic: params.filter_info_topic.clone(),
+            stamp_ns,
+            message: OutputMsg::FilterInfo(m),
+        }
     }
 
     /// The status output.
@@ -140,11 +169,21 @@ impl Output {
             last_log_likelihood: st.log_likelihood,
             last_training_stamp: Time::from_nanos(st.last_training_stamp_ns),
         };
-        Output { topic: params.status_topic.clone(), stamp_ns, message: OutputMsg::Status(m) }
+        Output {
+            topic: params.status_topic.clone(),
+            stamp_ns,
+            message: OutputMsg::Status(m),
+        }
     }
 
     /// The model output (curves sampled every degree from -20 to 20 deg for display).
-    pub fn model(params: &Params, model: &SlipModel, version: u32, n_samples: usize, stamp_ns: i64) -> Self {
+    pub fn model(
+        params: &Params,
+        model: &SlipModel,
+        version: u32,
+        n_samples: usize,
+        stamp_ns: i64,
+    ) -> Self {
         let slopes: Vec<f64> = (-20..=20).map(f64::from).collect();
         let curves = (0..model.n_classes())
             .map(|j| TerrainCurve {
@@ -161,12 +200,18 @@ impl Output {
             n_classes: model.n_classes() as u32,
             n_samples: n_samples as u32,
             log_likelihood: model.summary().log_likelihood,
-            class_names: (0..model.n_classes()).map(|j| format!("class_{j}")).collect(),
+            class_names: (0..model.n_classes())
+                .map(|j| format!("class_{j}"))
+                .collect(),
             class_prior: model.classes().iter().map(|c| c.prior).collect(),
             curves,
             model_json: model.to_json().unwrap_or_default(),
         };
-        Output { topic: params.model_topic.clone(), stamp_ns, message: OutputMsg::Model(Box::new(m)) }
+        Output {
+            topic: params.model_topic.clone(),
+            stamp_ns,
+            message: OutputMsg::Model(Box::new(m)),
+        }
     }
 }
 
@@ -177,27 +222,53 @@ fn map_meta(win: &WindowGeometry, stamp_ns: i64) -> MapMetaData {
         resolution: win.cell_m as f32,
         width: win.side_cells(),
         height: win.side_cells(),
-        origin: Pose { position: Point { x: x0, y: y0, z: 0.0 }, orientation: identity_quat() },
+        origin: Pose {
+            position: Point {
+                x: x0,
+                y: y0,
+                z: 0.0,
+            },
+            orientation: identity_quat(),
+        },
     }
 }
 
 /// Costmap, speed mask and grid map of the current window.
-pub fn maps(params: &Params, win: &WindowGeometry, cells: &CellMap<CellInfo>, have_model: bool, stamp_ns: i64) -> Vec<Output> {
+pub fn maps(
+    params: &Params,
+    win: &WindowGeometry,
+    cells: &CellMap<CellInfo>,
+    have_model: bool,
+    stamp_ns: i64,
+) -> Vec<Output> {
     let pred = |c: CellIdx| cells.get(c).and_then(|i| i.prediction);
     let cost: Vec<i8> = win.raster(|c| pred(c).map(|p| slip_to_cost(p.slip_pct)).unwrap_or(-1));
     let speed: Vec<i8> = win.raster(|c| {
-        pred(c).map(|p| slip_to_speed_pct(p.slip_pct, params.stop_slip_pct, params.min_speed_pct)).unwrap_or(-1)
+        pred(c)
+            .map(|p| slip_to_speed_pct(p.slip_pct, params.stop_slip_pct, params.min_speed_pct))
+            .unwrap_or(-1)
     });
     let _ = have_model;
-    let costmap = OccupancyGrid { header: header(stamp_ns, &params.odom_frame), info: map_meta(win, stamp_ns), data: cost };
-    let mask = OccupancyGrid { header: header(stamp_ns, &params.odom_frame), info: map_meta(win, stamp_ns), data: speed };
+    let costmap = OccupancyGrid {
+        header: header(stamp_ns, &params.odom_frame),
+        info: map_meta(win, stamp_ns),
+        data: cost,
+    };
+    let mask = OccupancyGrid {
+        header: header(stamp_ns, &params.odom_frame),
+        info: map_meta(win, stamp_ns),
+        data: speed,
+    };
     // grid_map layout: index (0, 0) at the (max x, max y) corner, column-major, rows along -x.
     let n = win.side_cells() as usize;
     let first = win.first_cell();
     let layer = |f: &dyn Fn(&CellInfo) -> Option<f64>| -> Float32MultiArray {
         let mut data = vec![f32::NAN; n * n];
         for (idx, info) in cells.iter() {
-            let (dx, dy) = (i64::from(idx.ix) - i64::from(first.ix), i64::from(idx.iy) - i64::from(first.iy));
+            let (dx, dy) = (
+                i64::from(idx.ix) - i64::from(first.ix),
+                i64::from(idx.iy) - i64::from(first.iy),
+            );
             if !(0..n as i64).contains(&dx) || !(0..n as i64).contains(&dy) {
                 continue;
             }
@@ -210,8 +281,16 @@ pub fn maps(params: &Params, win: &WindowGeometry, cells: &CellMap<CellInfo>, ha
         Float32MultiArray {
             layout: MultiArrayLayout {
                 dim: vec![
-                    MultiArrayDimension { label: "column_index".into(), size: n as u32, stride: (n * n) as u32 },
-                    MultiArrayDimension { label: "row_index".into(), size: n as u32, stride: n as u32 },
+                    MultiArrayDimension {
+                        label: "column_index".into(),
+                        size: n as u32,
+                        stride: (n * n) as u32,
+                    },
+                    MultiArrayDimension {
+                        label: "row_index".into(),
+                        size: n as u32,
+                        stride: n as u32,
+                    },
                 ],
                 data_offset: 0,
             },
@@ -234,7 +313,14 @@ pub fn maps(params: &Params, win: &WindowGeometry, cells: &CellMap<CellInfo>, ha
             resolution: win.cell_m,
             length_x: side,
             length_y: side,
-            pose: Pose { position: Point { x: cx, y: cy, z: 0.0 }, orientation: identity_quat() },
+            pose: Pose {
+                position: Point {
+                    x: cx,
+                    y: cy,
+                    z: 0.0,
+                },
+                orientation: identity_quat(),
+            },
         },
         layers: GRID_MAP_LAYERS.iter().map(|s| s.to_string()).collect(),
         basic_layers: vec!["slip_mean_pct".into()],
@@ -243,8 +329,20 @@ pub fn maps(params: &Params, win: &WindowGeometry, cells: &CellMap<CellInfo>, ha
         inner_start_index: 0,
     };
     vec![
-        Output { topic: params.costmap_topic.clone(), stamp_ns, message: OutputMsg::Costmap(costmap) },
-        Output { topic: params.grid_map_topic.clone(), stamp_ns, message: OutputMsg::GridMap(gm) },
-        Output { topic: params.speed_mask_topic.clone(), stamp_ns, message: OutputMsg::SpeedMask(mask) },
+        Output {
+            topic: params.costmap_topic.clone(),
+            stamp_ns,
+            message: OutputMsg::Costmap(costmap),
+        },
+        Output {
+            topic: params.grid_map_topic.clone(),
+            stamp_ns,
+            message: OutputMsg::GridMap(gm),
+        },
+        Output {
+            topic: params.speed_mask_topic.clone(),
+            stamp_ns,
+            message: OutputMsg::SpeedMask(mask),
+        },
     ]
 }

@@ -20,7 +20,7 @@ pub struct Params {
     pub right_image_topic: String,
     /// Left camera info topic (sensor_msgs/CameraInfo).
     pub left_info_topic: String,
-    /// Right camera info topic (sensor_msgs/CameraInfo; baseline from P[3] = -fx * B).
+    /// Right camera info topic (sensor_msgs/CameraInfo; baseline from `P[3]` = -fx * B).
     pub right_info_topic: String,
     /// Optional disparity topic (stereo_msgs/DisparityImage); when present internal stereo is skipped.
     pub disparity_topic: String,
@@ -182,8 +182,8 @@ impl Default for Params {
             em_restarts: 5,
             nonneg_theta: false,
             seed: 7,
-            min_train_samples: 30,
-            retrain_every_samples: 25,
+            min_train_samples: 20,
+            retrain_every_samples: 20,
             retrain_period_s: 30.0,
             deterministic_training: false,
             train_latency_s: 1.0,
@@ -201,7 +201,11 @@ fn range(ok: bool, field: &'static str, value: impl ToString, rule: &'static str
     if ok {
         Ok(())
     } else {
-        Err(PipelineError::Param { field, value: value.to_string(), rule })
+        Err(PipelineError::Param {
+            field,
+            value: value.to_string(),
+            rule,
+        })
     }
 }
 
@@ -229,27 +233,94 @@ impl Params {
             ("status_topic", &self.status_topic),
         ];
         for (field, t) in topics {
-            range(t.starts_with('/') && !t.contains(' '), field, t, "a topic name starting with '/' without spaces")?;
+            range(
+                t.starts_with('/') && !t.contains(' '),
+                field,
+                t,
+                "a topic name starting with '/' without spaces",
+            )?;
         }
-        range(!self.odom_frame.is_empty(), "odom_frame", &self.odom_frame, "not empty")?;
-        range(!self.base_frame.is_empty(), "base_frame", &self.base_frame, "not empty")?;
-        let pos = |v: f64| v.is_finite() && v > 0.0;
-        range(pos(self.stereo_sync_tolerance_s), "stereo_sync_tolerance_s", self.stereo_sync_tolerance_s, "> 0")?;
-        range(pos(self.sync_tolerance_s), "sync_tolerance_s", self.sync_tolerance_s, "> 0")?;
-        range((2..=100_000).contains(&self.buffer_len), "buffer_len", self.buffer_len, "in 2..=100000")?;
-        range(pos(self.clock_jump_reset_s), "clock_jump_reset_s", self.clock_jump_reset_s, "> 0")?;
-        range((8..=512).contains(&self.max_disparity_px), "max_disparity_px", self.max_disparity_px, "in 8..=512")?;
-        range((1..=1000).contains(&self.frame_decimation), "frame_decimation", self.frame_decimation, "in 1..=1000")?;
-        range(pos(self.cell_m) && self.cell_m <= 10.0, "cell_m", self.cell_m, "in (0, 10]")?;
         range(
-            pos(self.window_m) && self.window_m >= 4.0 * self.cell_m && self.window_m / self.cell_m <= 2000.0,
+            !self.odom_frame.is_empty(),
+            "odom_frame",
+            &self.odom_frame,
+            "not empty",
+        )?;
+        range(
+            !self.base_frame.is_empty(),
+            "base_frame",
+            &self.base_frame,
+            "not empty",
+        )?;
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        range(
+            pos(self.stereo_sync_tolerance_s),
+            "stereo_sync_tolerance_s",
+            self.stereo_sync_tolerance_s,
+            "> 0",
+        )?;
+        range(
+            pos(self.sync_tolerance_s),
+            "sync_tolerance_s",
+            self.sync_tolerance_s,
+            "> 0",
+        )?;
+        range(
+            (2..=100_000).contains(&self.buffer_len),
+            "buffer_len",
+            self.buffer_len,
+            "in 2..=100000",
+        )?;
+        range(
+            pos(self.clock_jump_reset_s),
+            "clock_jump_reset_s",
+            self.clock_jump_reset_s,
+            "> 0",
+        )?;
+        range(
+            (8..=512).contains(&self.max_disparity_px),
+            "max_disparity_px",
+            self.max_disparity_px,
+            "in 8..=512",
+        )?;
+        range(
+            (1..=1000).contains(&self.frame_decimation),
+            "frame_decimation",
+            self.frame_decimation,
+            "in 1..=1000",
+        )?;
+        range(
+            pos(self.cell_m) && self.cell_m <= 10.0,
+            "cell_m",
+            self.cell_m,
+            "in (0, 10]",
+        )?;
+        range(
+            pos(self.window_m)
+                && self.window_m >= 4.0 * self.cell_m
+                && self.window_m / self.cell_m <= 2000.0,
             "window_m",
             self.window_m,
             ">= 4 * cell_m and <= 2000 * cell_m",
         )?;
-        range(pos(self.max_range_m), "max_range_m", self.max_range_m, "> 0")?;
-        range(self.min_cell_points >= 3, "min_cell_points", self.min_cell_points, ">= 3")?;
-        range(pos(self.patch_min_range_m), "patch_min_range_m", self.patch_min_range_m, "> 0")?;
+        range(
+            pos(self.max_range_m),
+            "max_range_m",
+            self.max_range_m,
+            "> 0",
+        )?;
+        range(
+            self.min_cell_points >= 3,
+            "min_cell_points",
+            self.min_cell_points,
+            ">= 3",
+        )?;
+        range(
+            pos(self.patch_min_range_m),
+            "patch_min_range_m",
+            self.patch_min_range_m,
+            "> 0",
+        )?;
         range(
             self.patch_max_range_m.is_finite() && self.patch_max_range_m > self.patch_min_range_m,
             "patch_max_range_m",
@@ -257,40 +328,121 @@ impl Params {
             "> patch_min_range_m",
         )?;
         range(
-            self.patch_best_range_m >= self.patch_min_range_m && self.patch_best_range_m <= self.patch_max_range_m,
+            self.patch_best_range_m >= self.patch_min_range_m
+                && self.patch_best_range_m <= self.patch_max_range_m,
             "patch_best_range_m",
             self.patch_best_range_m,
             "in [patch_min_range_m, patch_max_range_m]",
         )?;
-        range(pos(self.min_speed_mps), "min_speed_mps", self.min_speed_mps, "> 0")?;
-        range(self.min_slip_measurements >= 1, "min_slip_measurements", self.min_slip_measurements, ">= 1")?;
-        range(pos(self.slip_clip_pct), "slip_clip_pct", self.slip_clip_pct, "> 0")?;
+        range(
+            pos(self.min_speed_mps),
+            "min_speed_mps",
+            self.min_speed_mps,
+            "> 0",
+        )?;
+        range(
+            self.min_slip_measurements >= 1,
+            "min_slip_measurements",
+            self.min_slip_measurements,
+            ">= 1",
+        )?;
+        range(
+            pos(self.slip_clip_pct),
+            "slip_clip_pct",
+            self.slip_clip_pct,
+            "> 0",
+        )?;
         range(
             self.features == "rg" || self.features == "texton",
             "features",
             &self.features,
             "one of rg, texton",
         )?;
-        range(self.featurizer_fit_patches >= 20, "featurizer_fit_patches", self.featurizer_fit_patches, ">= 20")?;
-        range((0..=20).contains(&self.n_classes), "n_classes", self.n_classes, "in 0..=20 (0 = BIC)")?;
-        range((1..=20).contains(&self.max_classes), "max_classes", self.max_classes, "in 1..=20")?;
-        range((1..=100_000).contains(&self.em_max_iters), "em_max_iters", self.em_max_iters, "in 1..=100000")?;
-        range((1..=100).contains(&self.em_restarts), "em_restarts", self.em_restarts, "in 1..=100")?;
+        range(
+            self.featurizer_fit_patches >= 20,
+            "featurizer_fit_patches",
+            self.featurizer_fit_patches,
+            ">= 20",
+        )?;
+        range(
+            (0..=20).contains(&self.n_classes),
+            "n_classes",
+            self.n_classes,
+            "in 0..=20 (0 = BIC)",
+        )?;
+        range(
+            (1..=20).contains(&self.max_classes),
+            "max_classes",
+            self.max_classes,
+            "in 1..=20",
+        )?;
+        range(
+            (1..=100_000).contains(&self.em_max_iters),
+            "em_max_iters",
+            self.em_max_iters,
+            "in 1..=100000",
+        )?;
+        range(
+            (1..=100).contains(&self.em_restarts),
+            "em_restarts",
+            self.em_restarts,
+            "in 1..=100",
+        )?;
         range(self.seed >= 0, "seed", self.seed, ">= 0")?;
-        range(self.min_train_samples >= 2, "min_train_samples", self.min_train_samples, ">= 2")?;
-        range(self.retrain_every_samples >= 1, "retrain_every_samples", self.retrain_every_samples, ">= 1")?;
-        range(pos(self.retrain_period_s), "retrain_period_s", self.retrain_period_s, "> 0")?;
-        range(self.train_latency_s.is_finite() && self.train_latency_s >= 0.0, "train_latency_s", self.train_latency_s, ">= 0")?;
-        range((1..=64).contains(&self.trainer_threads), "trainer_threads", self.trainer_threads, "in 1..=64")?;
-        range(pos(self.stop_slip_pct), "stop_slip_pct", self.stop_slip_pct, "> 0")?;
+        range(
+            self.min_train_samples >= 2,
+            "min_train_samples",
+            self.min_train_samples,
+            ">= 2",
+        )?;
+        range(
+            self.retrain_every_samples >= 1,
+            "retrain_every_samples",
+            self.retrain_every_samples,
+            ">= 1",
+        )?;
+        range(
+            pos(self.retrain_period_s),
+            "retrain_period_s",
+            self.retrain_period_s,
+            "> 0",
+        )?;
+        range(
+            self.train_latency_s.is_finite() && self.train_latency_s >= 0.0,
+            "train_latency_s",
+            self.train_latency_s,
+            ">= 0",
+        )?;
+        range(
+            (1..=64).contains(&self.trainer_threads),
+            "trainer_threads",
+            self.trainer_threads,
+            "in 1..=64",
+        )?;
+        range(
+            pos(self.stop_slip_pct),
+            "stop_slip_pct",
+            self.stop_slip_pct,
+            "> 0",
+        )?;
         range(
             self.min_speed_pct.is_finite() && (0.0..=100.0).contains(&self.min_speed_pct),
             "min_speed_pct",
             self.min_speed_pct,
             "in [0, 100]",
         )?;
-        range(self.status_every_frames >= 1, "status_every_frames", self.status_every_frames, ">= 1")?;
-        range(!self.data_dir.is_empty(), "data_dir", &self.data_dir, "not empty")?;
+        range(
+            self.status_every_frames >= 1,
+            "status_every_frames",
+            self.status_every_frames,
+            ">= 1",
+        )?;
+        range(
+            !self.data_dir.is_empty(),
+            "data_dir",
+            &self.data_dir,
+            "not empty",
+        )?;
         Ok(())
     }
 
@@ -298,10 +450,12 @@ impl Params {
     /// first node's parameters are used. Unknown names are an error.
     pub fn from_ros_yaml(text: &str) -> Result<Self> {
         let doc: serde_yaml::Value =
-            serde_yaml::from_str(text).map_err(|e| PipelineError::ParamsFile { reason: e.to_string() })?;
-        let map = doc
-            .as_mapping()
-            .ok_or_else(|| PipelineError::ParamsFile { reason: "top level is not a mapping of node names".into() })?;
+            serde_yaml::from_str(text).map_err(|e| PipelineError::ParamsFile {
+                reason: e.to_string(),
+            })?;
+        let map = doc.as_mapping().ok_or_else(|| PipelineError::ParamsFile {
+            reason: "top level is not a mapping of node names".into(),
+        })?;
         let mut found = None;
         for (node, body) in map {
             if let Some(p) = body.get("ros__parameters") {
@@ -311,33 +465,48 @@ impl Params {
             let _ = node;
         }
         let body = found.ok_or_else(|| PipelineError::ParamsFile {
-            reason: "no `<node>: ros__parameters:` section (expected `slipmap: ros__parameters: ...`)".into(),
+            reason:
+                "no `<node>: ros__parameters:` section (expected `slipmap: ros__parameters: ...`)"
+                    .into(),
         })?;
         let params: Params =
-            serde_yaml::from_value(body).map_err(|e| PipelineError::ParamsFile { reason: e.to_string() })?;
+            serde_yaml::from_value(body).map_err(|e| PipelineError::ParamsFile {
+                reason: e.to_string(),
+            })?;
         Ok(params)
     }
 
     /// Reads and parses a ROS 2 params file (see [`Params::from_ros_yaml`]); does not `check()`.
     pub fn from_ros_yaml_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| PipelineError::Io { path: path.display().to_string(), reason: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|e| PipelineError::Io {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
         Self::from_ros_yaml(&text).map_err(|e| match e {
-            PipelineError::ParamsFile { reason } => {
-                PipelineError::ParamsFile { reason: format!("{}: {reason}", path.display()) }
-            }
+            PipelineError::ParamsFile { reason } => PipelineError::ParamsFile {
+                reason: format!("{}: {reason}", path.display()),
+            },
             other => other,
         })
     }
 
     /// Sets one parameter from its text form, as in `-p name:=value` (YAML scalar syntax).
     pub fn set(&mut self, name: &str, value: &str) -> Result<()> {
-        let mut v = serde_yaml::to_value(&*self).map_err(|e| PipelineError::ParamsFile { reason: e.to_string() })?;
+        let mut v = serde_yaml::to_value(&*self).map_err(|e| PipelineError::ParamsFile {
+            reason: e.to_string(),
+        })?;
         let map = v
             .as_mapping_mut()
-            .ok_or_else(|| PipelineError::ParamsFile { reason: "params are not a mapping".into() })?;
+            .ok_or_else(|| PipelineError::ParamsFile {
+                reason: "params are not a mapping".into(),
+            })?;
         let key = serde_yaml::Value::String(name.to_string());
-        let old = map.get(&key).cloned().ok_or_else(|| PipelineError::UnknownParam { name: name.to_string() })?;
+        let old = map
+            .get(&key)
+            .cloned()
+            .ok_or_else(|| PipelineError::UnknownParam {
+                name: name.to_string(),
+            })?;
         let parsed: serde_yaml::Value = match old {
             // Strings keep the text as is (a topic named "1" stays a string).
             serde_yaml::Value::String(_) => serde_yaml::Value::String(value.to_string()),
@@ -364,7 +533,10 @@ impl Params {
                 let name = k.as_str().unwrap_or_default().to_string();
                 let text = match v {
                     serde_yaml::Value::String(s) => s,
-                    other => serde_yaml::to_string(&other).unwrap_or_default().trim().to_string(),
+                    other => serde_yaml::to_string(&other)
+                        .unwrap_or_default()
+                        .trim()
+                        .to_string(),
                 };
                 out.push((name, text));
             }
@@ -403,11 +575,18 @@ mod tests {
     fn config_file_matches_defaults() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/slipmap.yaml");
         let p = Params::from_ros_yaml_file(&path).unwrap();
-        assert_eq!(p, Params::default(), "config/slipmap.yaml must hold every default");
+        assert_eq!(
+            p,
+            Params::default(),
+            "config/slipmap.yaml must hold every default"
+        );
         // and it must name every parameter
         let text = std::fs::read_to_string(&path).unwrap();
         for (name, _) in Params::default().to_pairs() {
-            assert!(text.contains(&format!("{name}:")), "config/slipmap.yaml misses {name}");
+            assert!(
+                text.contains(&format!("{name}:")),
+                "config/slipmap.yaml misses {name}"
+            );
         }
     }
 
@@ -416,22 +595,28 @@ mod tests {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md");
         let text = std::fs::read_to_string(path).unwrap();
         for (name, _) in Params::default().to_pairs() {
-            assert!(text.contains(&format!("| `{name}` |")), "README misses {name}");
+            assert!(
+                text.contains(&format!("| `{name}` |")),
+                "README misses {name}"
+            );
         }
     }
 
     #[test]
     fn roundtrip_ros_yaml() {
-        let mut p = Params::default();
-        p.cell_m = 0.5;
-        p.features = "texton".into();
+        let p = Params {
+            cell_m: 0.5,
+            features: "texton".into(),
+            ..Default::default()
+        };
         let back = Params::from_ros_yaml(&p.to_ros_yaml()).unwrap();
         assert_eq!(back, p);
     }
 
     #[test]
     fn unknown_field_rejected() {
-        let e = Params::from_ros_yaml("slipmap:\n  ros__parameters:\n    cell_size: 0.3\n").unwrap_err();
+        let e = Params::from_ros_yaml("slipmap:\n  ros__parameters:\n    cell_size: 0.3\n")
+            .unwrap_err();
         assert!(e.to_string().contains("cell_size"), "{e}");
     }
 
@@ -451,8 +636,14 @@ mod tests {
         assert_eq!(p.costmap_topic, "/x/cost");
         assert!(p.nonneg_theta);
         assert_eq!(p.n_classes, 4);
-        assert!(matches!(p.set("nope", "1"), Err(PipelineError::UnknownParam { .. })));
-        assert!(matches!(p.set("cell_m", "abc"), Err(PipelineError::BadParamValue { .. })));
+        assert!(matches!(
+            p.set("nope", "1"),
+            Err(PipelineError::UnknownParam { .. })
+        ));
+        assert!(matches!(
+            p.set("cell_m", "abc"),
+            Err(PipelineError::BadParamValue { .. })
+        ));
     }
 
     fn rejects(f: impl FnOnce(&mut Params), field: &str) {
@@ -468,7 +659,10 @@ mod tests {
     fn test_invalid_params() {
         rejects(|p| p.costmap_topic = "nope".into(), "costmap_topic");
         rejects(|p| p.odom_frame.clear(), "odom_frame");
-        rejects(|p| p.stereo_sync_tolerance_s = 0.0, "stereo_sync_tolerance_s");
+        rejects(
+            |p| p.stereo_sync_tolerance_s = 0.0,
+            "stereo_sync_tolerance_s",
+        );
         rejects(|p| p.sync_tolerance_s = f64::NAN, "sync_tolerance_s");
         rejects(|p| p.buffer_len = 1, "buffer_len");
         rejects(|p| p.max_disparity_px = 4, "max_disparity_px");

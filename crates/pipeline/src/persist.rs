@@ -27,11 +27,17 @@ use crate::error::{PipelineError, Result};
 pub const SAMPLE_LOG_TOPIC: &str = "/slipmap/samples";
 
 fn io_err(path: &Path, e: impl std::fmt::Display) -> PipelineError {
-    PipelineError::Io { path: path.display().to_string(), reason: e.to_string() }
+    PipelineError::Io {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    }
 }
 
 fn log_err(path: &Path, e: impl std::fmt::Display) -> PipelineError {
-    PipelineError::SampleLog { path: path.display().to_string(), reason: e.to_string() }
+    PipelineError::SampleLog {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    }
 }
 
 /// Numbered files `prefix-NNNNNN.ext` of a folder, sorted by number.
@@ -45,7 +51,11 @@ fn numbered(dir: &Path, prefix: &str, ext: &str) -> Result<Vec<(u64, PathBuf)>> 
     for entry in rd {
         let entry = entry.map_err(|e| io_err(dir, e))?;
         let name = entry.file_name().to_string_lossy().to_string();
-        if let Some(num) = name.strip_prefix(prefix).and_then(|r| r.strip_suffix(ext)).and_then(|n| n.parse::<u64>().ok()) {
+        if let Some(num) = name
+            .strip_prefix(prefix)
+            .and_then(|r| r.strip_suffix(ext))
+            .and_then(|n| n.parse::<u64>().ok())
+        {
             out.push((num, entry.path()));
         }
     }
@@ -120,13 +130,28 @@ impl SampleLog {
             .create(BufWriter::new(file))
             .map_err(|e| log_err(&path, e))?;
         let schema = writer
-            .add_schema(SlipSample::TYPE_NAME, "ros2msg", SlipSample::SCHEMA_TEXT.as_bytes())
+            .add_schema(
+                SlipSample::TYPE_NAME,
+                "ros2msg",
+                SlipSample::SCHEMA_TEXT.as_bytes(),
+            )
             .map_err(|e| log_err(&path, e))?;
         let mut meta = BTreeMap::new();
         meta.insert("offered_qos_profiles".to_string(), String::new());
-        let channel = writer.add_channel(schema, SAMPLE_LOG_TOPIC, "cdr", &meta).map_err(|e| log_err(&path, e))?;
+        let channel = writer
+            .add_channel(schema, SAMPLE_LOG_TOPIC, "cdr", &meta)
+            .map_err(|e| log_err(&path, e))?;
         writer.flush().map_err(|e| log_err(&path, e))?;
-        Ok((Self { dir, path, writer: Some(writer), channel, sequence: 0 }, samples))
+        Ok((
+            Self {
+                dir,
+                path,
+                writer: Some(writer),
+                channel,
+                sequence: 0,
+            },
+            samples,
+        ))
     }
 
     /// Folder of the log segments.
@@ -137,11 +162,19 @@ impl SampleLog {
     /// Appends one sample and flushes it to the OS before returning.
     pub fn append(&mut self, sample: &SlipSample) -> Result<()> {
         let path = self.path.clone();
-        let w = self.writer.as_mut().ok_or_else(|| log_err(&path, "log is closed"))?;
+        let w = self
+            .writer
+            .as_mut()
+            .ok_or_else(|| log_err(&path, "log is closed"))?;
         let data = slipmap_msgs::encode_cdr(sample).map_err(|e| log_err(&path, e))?;
         let t = sample.header.stamp.to_nanos().max(0) as u64;
         w.write_to_known_channel(
-            &mcap::records::MessageHeader { channel_id: self.channel, sequence: self.sequence, log_time: t, publish_time: t },
+            &mcap::records::MessageHeader {
+                channel_id: self.channel,
+                sequence: self.sequence,
+                log_time: t,
+                publish_time: t,
+            },
             &data,
         )
         .map_err(|e| log_err(&path, e))?;
@@ -166,7 +199,11 @@ impl SampleLog {
         for (_, p) in numbered(&self.dir, "segment-", ".mcap")? {
             fs::remove_file(&p).map_err(|e| io_err(&p, e))?;
         }
-        let data_dir = self.dir.parent().map(Path::to_path_buf).unwrap_or_else(|| self.dir.clone());
+        let data_dir = self
+            .dir
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| self.dir.clone());
         let (fresh, _) = SampleLog::open(&data_dir)?;
         *self = fresh;
         Ok(())
@@ -183,7 +220,9 @@ impl Drop for SampleLog {
 
 /// Writes `text` to `path` atomically: temporary file in the same folder, fsync, rename.
 pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let dir = path.parent().ok_or_else(|| io_err(path, "no parent folder"))?;
+    let dir = path
+        .parent()
+        .ok_or_else(|| io_err(path, "no parent folder"))?;
     fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
     let tmp = path.with_extension("json.tmp");
     {
@@ -197,7 +236,9 @@ pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
 
 /// Writes model snapshot `version` (JSON text) as `data_dir/models/model-NNNNNN.json`.
 pub fn write_model_snapshot(data_dir: &Path, version: u32, json: &str) -> Result<PathBuf> {
-    let path = data_dir.join("models").join(format!("model-{version:06}.json"));
+    let path = data_dir
+        .join("models")
+        .join(format!("model-{version:06}.json"));
     write_atomic(&path, json)?;
     Ok(path)
 }
@@ -209,7 +250,11 @@ pub fn latest_model_snapshot(data_dir: &Path) -> Result<Option<(u32, PathBuf, St
         None => Ok(None),
         Some((n, p)) => {
             let text = fs::read_to_string(p).map_err(|e| io_err(p, e))?;
-            Ok(Some(((*n).min(u64::from(u32::MAX)) as u32, p.clone(), text)))
+            Ok(Some((
+                (*n).min(u64::from(u32::MAX)) as u32,
+                p.clone(),
+                text,
+            )))
         }
     }
 }
@@ -219,8 +264,14 @@ mod tests {
     use super::*;
 
     fn sample(i: u64) -> SlipSample {
-        let mut s = SlipSample { sample_id: i, slip_pct: i as f64, features: vec![0.3, 0.4], ..Default::default() };
-        s.header.stamp = slipmap_msgs::builtin_interfaces::Time::from_nanos(i as i64 * 1_000_000_000);
+        let mut s = SlipSample {
+            sample_id: i,
+            slip_pct: i as f64,
+            features: vec![0.3, 0.4],
+            ..Default::default()
+        };
+        s.header.stamp =
+            slipmap_msgs::builtin_interfaces::Time::from_nanos(i as i64 * 1_000_000_000);
         s
     }
 
@@ -237,7 +288,10 @@ mod tests {
             std::mem::forget(log);
         }
         let (mut log, old) = SampleLog::open(dir.path()).unwrap();
-        assert_eq!(old.iter().map(|s| s.sample_id).collect::<Vec<_>>(), vec![0, 1, 2, 3, 4]);
+        assert_eq!(
+            old.iter().map(|s| s.sample_id).collect::<Vec<_>>(),
+            vec![0, 1, 2, 3, 4]
+        );
         log.append(&sample(5)).unwrap();
         drop(log);
         // truncate the first segment in the middle of its last record
@@ -247,7 +301,11 @@ mod tests {
         f.set_len(len - 7).unwrap();
         let (_log, old) = SampleLog::open(dir.path()).unwrap();
         let ids: Vec<u64> = old.iter().map(|s| s.sample_id).collect();
-        assert_eq!(ids, vec![0, 1, 2, 3, 5], "only the record cut in half is lost");
+        assert_eq!(
+            ids,
+            vec![0, 1, 2, 3, 5],
+            "only the record cut in half is lost"
+        );
     }
 
     #[test]

@@ -16,7 +16,9 @@ use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion};
 use slipmap_geometry::grid::{CellGrid, CellIdx, CellMap};
 use slipmap_geometry::patch::{cell_patch, BestPatch, PatchParams};
 use slipmap_geometry::slip::{SlipMeter, SlipParams};
-use slipmap_geometry::slope::{fit_plane_robust, heading_rad, level_from_body, CellPoints, PlaneFit, PlaneFitParams};
+use slipmap_geometry::slope::{
+    fit_plane_robust, heading_rad, level_from_body, CellPoints, PlaneFit, PlaneFitParams,
+};
 use slipmap_geometry::stereo::{SgmMatcher, SgmParams};
 use slipmap_geometry::PinholeCamera;
 use slipmap_learn::{ClassCount, Scenario, SlipDataset, SlipEm, SlipModel, SlipPrediction};
@@ -25,7 +27,10 @@ use slipmap_msgs::slipmap_msgs::SlipSample;
 use slipmap_vision::{FeatureKind, Featurizer, FeaturizerParams, PatchRef};
 
 use crate::error::{PipelineError, Result};
-use crate::input::{Attitude, CameraModel, DisparityFrame, DropReason, ImageFrame, Input, OdomSample, Picture, TfEdge};
+use crate::input::{
+    Attitude, CameraModel, DisparityFrame, DropReason, ImageFrame, Input, OdomSample, Picture,
+    TfEdge,
+};
 use crate::output::{self, Output};
 use crate::params::Params;
 use crate::persist::{self, SampleLog};
@@ -39,6 +44,8 @@ const MAX_POINTS_PER_CELL: usize = 120;
 const POINT_STRIDE_PX: usize = 2;
 /// Images kept waiting for their partner / odometry.
 const IMAGE_BUFFER_LEN: usize = 8;
+/// A cell's plane is refit at most every this many frames once known.
+const PLANE_REFIT_FRAMES: u64 = 3;
 
 /// A cell's best patch: its features and where it was seen from.
 #[derive(Debug, Clone)]
@@ -72,7 +79,13 @@ pub struct CellInfo {
 
 impl CellInfo {
     fn new(target_m: f64) -> Self {
-        Self { patch: BestPatch::new(target_m), plane: None, prediction: None, slope_deg: None, n_samples: 0 }
+        Self {
+            patch: BestPatch::new(target_m),
+            plane: None,
+            prediction: None,
+            slope_deg: None,
+            n_samples: 0,
+        }
     }
 
     /// Features of the best patch, if known.
@@ -187,7 +200,11 @@ pub struct Pipeline {
 }
 
 fn grid_err(e: slipmap_geometry::GeometryError) -> PipelineError {
-    PipelineError::Param { field: "cell_m", value: e.to_string(), rule: "valid grid parameters" }
+    PipelineError::Param {
+        field: "cell_m",
+        value: e.to_string(),
+        rule: "valid grid parameters",
+    }
 }
 
 fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
@@ -215,8 +232,10 @@ impl Pipeline {
             value: e.to_string(),
             rule: "valid slip parameters",
         })?;
-        std::fs::create_dir_all(data_dir)
-            .map_err(|e| PipelineError::Io { path: data_dir.display().to_string(), reason: e.to_string() })?;
+        std::fs::create_dir_all(data_dir).map_err(|e| PipelineError::Io {
+            path: data_dir.display().to_string(),
+            reason: e.to_string(),
+        })?;
         let (log, old_samples) = SampleLog::open(data_dir)?;
         let n = params.buffer_len as usize;
         let trainer = Trainer::new(params.trainer_threads as usize)?;
@@ -264,7 +283,11 @@ impl Pipeline {
         };
         if p.params.features == "rg" {
             // rg needs no fit: a featurizer without dictionary or Isomap computes mean (r, g).
-            let f = Featurizer { params: FeaturizerParams::new(FeatureKind::Rg), dictionary: None, isomap: None };
+            let f = Featurizer {
+                params: FeaturizerParams::new(FeatureKind::Rg),
+                dictionary: None,
+                isomap: None,
+            };
             p.featurizer = Some(Arc::new(f));
         }
         if p.params.load_on_start {
@@ -330,8 +353,16 @@ impl Pipeline {
             training_active: self.trainer.in_flight().is_some(),
             paused: self.paused,
             drops: self.drops.clone(),
-            log_likelihood: self.model.as_ref().map(|m| m.summary().log_likelihood).unwrap_or(0.0),
-            n_iters: self.model.as_ref().map(|m| m.summary().n_iters as u32).unwrap_or(0),
+            log_likelihood: self
+                .model
+                .as_ref()
+                .map(|m| m.summary().log_likelihood)
+                .unwrap_or(0.0),
+            n_iters: self
+                .model
+                .as_ref()
+                .map(|m| m.summary().n_iters as u32)
+                .unwrap_or(0),
             last_training_s: self.last_training_s,
             last_training_stamp_ns: self.last_training_stamp_ns,
             stamp_ns: self.newest_stamp_ns.max(0),
@@ -345,20 +376,35 @@ impl Pipeline {
 
     /// Writes the current model as a snapshot; returns its path (`~/save_model`).
     pub fn save_model(&self) -> Result<PathBuf> {
-        let model = self.model.as_ref().ok_or_else(|| PipelineError::Training { reason: "no model trained yet".into() })?;
+        let model = self.model.as_ref().ok_or_else(|| PipelineError::Training {
+            reason: "no model trained yet".into(),
+        })?;
         let text = snapshot_json(model, self.model_version, self.model_n_samples)?;
         persist::write_model_snapshot(&self.data_dir, self.model_version, &text)
     }
 
     /// Loads the newest model snapshot of the data directory (`~/load_model`); returns its version.
     pub fn load_model(&mut self) -> Result<u32> {
-        let (version, path, text) = persist::latest_model_snapshot(&self.data_dir)?
-            .ok_or_else(|| PipelineError::Model { path: self.data_dir.join("models").display().to_string(), reason: "no snapshot".into() })?;
-        let (model, n_samples) = parse_snapshot(&text).map_err(|reason| PipelineError::Model { path: path.display().to_string(), reason })?;
+        let (version, path, text) =
+            persist::latest_model_snapshot(&self.data_dir)?.ok_or_else(|| {
+                PipelineError::Model {
+                    path: self.data_dir.join("models").display().to_string(),
+                    reason: "no snapshot".into(),
+                }
+            })?;
+        let (model, n_samples) = parse_snapshot(&text).map_err(|reason| PipelineError::Model {
+            path: path.display().to_string(),
+            reason,
+        })?;
         self.model = Some(Arc::new(model));
         self.model_version = version;
         self.model_n_samples = n_samples.min(self.samples.len());
-        tracing::info!(version, n_samples, "loaded model snapshot {}", path.display());
+        tracing::info!(
+            version,
+            n_samples,
+            "loaded model snapshot {}",
+            path.display()
+        );
         Ok(version)
     }
 
@@ -422,7 +468,11 @@ impl Pipeline {
         if self.newest_stamp_ns != i64::MIN
             && stamp_ns < self.newest_stamp_ns - (self.params.clock_jump_reset_s * 1e9) as i64
         {
-            tracing::warn!(from_ns = self.newest_stamp_ns, to_ns = stamp_ns, "clock jumped backwards: cell map reset");
+            tracing::warn!(
+                from_ns = self.newest_stamp_ns,
+                to_ns = stamp_ns,
+                "clock jumped backwards: cell map reset"
+            );
             self.drop_msg(DropReason::ClockJumpBackwards);
             if self.pending.is_some() || self.trainer.in_flight().is_some() {
                 self.finish_training_blocking(&mut out);
@@ -483,7 +533,10 @@ impl Pipeline {
             Input::VoOdom(m) => {
                 let s = m.header.stamp.to_nanos();
                 match OdomSample::try_from(&m) {
-                    Ok(o) if !o.frame_id.is_empty() && o.frame_id.trim_start_matches('/') != self.params.odom_frame => {
+                    Ok(o)
+                        if !o.frame_id.is_empty()
+                            && o.frame_id.trim_start_matches('/') != self.params.odom_frame =>
+                    {
                         self.drop_msg(DropReason::WrongFrame)
                     }
                     Ok(o) => {
@@ -527,7 +580,12 @@ impl Pipeline {
     }
 
     /// Pushes into a buffer, counting out-of-order stamps; returns true when accepted.
-    fn push<T>(&mut self, stamp_ns: i64, v: T, buf: impl FnOnce(&mut Self) -> &mut StampBuffer<T>) -> bool {
+    fn push<T>(
+        &mut self,
+        stamp_ns: i64,
+        v: T,
+        buf: impl FnOnce(&mut Self) -> &mut StampBuffer<T>,
+    ) -> bool {
         match buf(self).push(stamp_ns, v) {
             Ok(()) => true,
             Err(_) => {
@@ -557,14 +615,20 @@ impl Pipeline {
         let new_cell = self.traverse.as_ref().is_none_or(|t| t.cell != cell);
         if new_cell {
             self.last_traverse = self.traverse.take();
-            self.traverse = Some(Traverse { cell, sum_cos: 0.0, sum_sin: 0.0, slips_pct: Vec::new() });
+            self.traverse = Some(Traverse {
+                cell,
+                sum_cos: 0.0,
+                sum_sin: 0.0,
+                slips_pct: Vec::new(),
+            });
         }
         if let Some(t) = self.traverse.as_mut() {
             t.sum_cos += yaw.cos();
             t.sum_sin += yaw.sin();
             if v_cmd.abs() >= self.params.min_speed_mps {
                 if let Some(s) = slipmap_geometry::slip::slip_pct(v_cmd, v_act) {
-                    t.slips_pct.push(s.clamp(-self.params.slip_clip_pct, self.params.slip_clip_pct));
+                    t.slips_pct
+                        .push(s.clamp(-self.params.slip_clip_pct, self.params.slip_clip_pct));
                 }
             }
         }
@@ -585,7 +649,10 @@ impl Pipeline {
             self.drop_msg(DropReason::CellFewMeasurements);
             return;
         }
-        let heading = trav.as_ref().map(|t| t.sum_sin.atan2(t.sum_cos)).unwrap_or(self.heading_rad);
+        let heading = trav
+            .as_ref()
+            .map(|t| t.sum_sin.atan2(t.sum_cos))
+            .unwrap_or(self.heading_rad);
         let slip_std = trav
             .as_ref()
             .map(|t| {
@@ -657,7 +724,9 @@ impl Pipeline {
         let new = n.saturating_sub(self.model_n_samples);
         let by_count = self.model.is_none() || new >= self.params.retrain_every_samples as usize;
         let by_time = new > 0
-            && self.last_trigger_stamp_ns.is_some_and(|t| stamp_ns - t >= (self.params.retrain_period_s * 1e9) as i64);
+            && self
+                .last_trigger_stamp_ns
+                .is_some_and(|t| stamp_ns - t >= (self.params.retrain_period_s * 1e9) as i64);
         if !(by_count || by_time) {
             return;
         }
@@ -670,8 +739,9 @@ impl Pipeline {
                 self.last_trigger_stamp_ns = Some(stamp_ns);
                 self.model_n_samples = n; // samples counted from this trigger on
                 if self.params.deterministic_training {
-                    self.pending =
-                        Some(PendingSwap { due_stamp_ns: stamp_ns + (self.params.train_latency_s * 1e9) as i64 });
+                    self.pending = Some(PendingSwap {
+                        due_stamp_ns: stamp_ns + (self.params.train_latency_s * 1e9) as i64,
+                    });
                 }
             }
             Ok(None) => {}
@@ -736,7 +806,11 @@ impl Pipeline {
             Ok(model) => {
                 self.model_version += 1;
                 self.n_trainings += 1;
-                self.last_training_s = if self.params.deterministic_training { 0.0 } else { o.train_ms / 1e3 };
+                self.last_training_s = if self.params.deterministic_training {
+                    0.0
+                } else {
+                    o.train_ms / 1e3
+                };
                 self.last_training_stamp_ns = stamp_ns;
                 let model = Arc::new(model);
                 self.model = Some(model.clone());
@@ -748,13 +822,21 @@ impl Pipeline {
                 );
                 match snapshot_json(&model, self.model_version, n_samples) {
                     Ok(text) => {
-                        if let Err(e) = persist::write_model_snapshot(&self.data_dir, self.model_version, &text) {
+                        if let Err(e) =
+                            persist::write_model_snapshot(&self.data_dir, self.model_version, &text)
+                        {
                             tracing::error!("model snapshot not written: {e}");
                         }
                     }
                     Err(e) => tracing::error!("model snapshot not written: {e}"),
                 }
-                out.push(Output::model(&self.params, &model, self.model_version, n_samples, stamp_ns));
+                out.push(Output::model(
+                    &self.params,
+                    &model,
+                    self.model_version,
+                    n_samples,
+                    stamp_ns,
+                ));
             }
             Err(e) => {
                 tracing::warn!(n_samples, "training failed: {e}");
@@ -773,7 +855,9 @@ impl Pipeline {
         let stereo_tol = (self.params.stereo_sync_tolerance_s * 1e9) as i64;
         let tol = (self.params.sync_tolerance_s * 1e9) as i64;
         loop {
-            let Some((ls, _)) = self.left.iter().next() else { break };
+            let Some((ls, _)) = self.left.iter().next() else {
+                break;
+            };
             let use_disp = !self.disparity.is_empty();
             let partner = if use_disp {
                 self.disparity.nearest(ls, stereo_tol).map(|(s, _)| s)
@@ -782,8 +866,14 @@ impl Pipeline {
             };
             let Some(ps) = partner else {
                 // Wait for the partner unless it can no longer come.
-                let newest = if use_disp { self.disparity.newest_ns() } else { self.right.newest_ns() };
-                if newest.is_some_and(|n| n > ls + stereo_tol) || self.left.len() >= IMAGE_BUFFER_LEN {
+                let newest = if use_disp {
+                    self.disparity.newest_ns()
+                } else {
+                    self.right.newest_ns()
+                };
+                if newest.is_some_and(|n| n > ls + stereo_tol)
+                    || self.left.len() >= IMAGE_BUFFER_LEN
+                {
                     self.left.take_exact(ls);
                     self.drop_msg(DropReason::UnpairedImage);
                     continue;
@@ -800,13 +890,23 @@ impl Pipeline {
                 }
                 _ => break,
             }
-            let Some(left) = self.left.take_exact(ls) else { break };
-            let right = if use_disp { None } else { self.right.take_exact(ps) };
-            let disp = if use_disp { self.disparity.take_exact(ps) } else { None };
+            let Some(left) = self.left.take_exact(ls) else {
+                break;
+            };
+            let right = if use_disp {
+                None
+            } else {
+                self.right.take_exact(ps)
+            };
+            let disp = if use_disp {
+                self.disparity.take_exact(ps)
+            } else {
+                None
+            };
             self.right.prune_before(ls - stereo_tol);
             self.disparity.prune_before(ls - stereo_tol);
             self.frame_counter += 1;
-            if (self.frame_counter - 1) % self.params.frame_decimation as u64 != 0 {
+            if !(self.frame_counter - 1).is_multiple_of(self.params.frame_decimation as u64) {
                 self.drop_msg(DropReason::Decimated);
                 continue;
             }
@@ -850,8 +950,16 @@ impl Pipeline {
             return Some(a.odom_from_base);
         }
         let t = (stamp_ns - sa) as f64 / (sb - sa) as f64;
-        let tr = a.odom_from_base.translation.vector.lerp(&b.odom_from_base.translation.vector, t);
-        let rot = a.odom_from_base.rotation.try_slerp(&b.odom_from_base.rotation, t, 1e-9).unwrap_or(a.odom_from_base.rotation);
+        let tr = a
+            .odom_from_base
+            .translation
+            .vector
+            .lerp(&b.odom_from_base.translation.vector, t);
+        let rot = a
+            .odom_from_base
+            .rotation
+            .try_slerp(&b.odom_from_base.rotation, t, 1e-9)
+            .unwrap_or(a.odom_from_base.rotation);
         Some(Isometry3::from_parts(Translation3::from(tr), rot))
     }
 
@@ -871,9 +979,17 @@ impl Pipeline {
             return Err(DropReason::BadImageSize);
         }
         let camera = PinholeCamera::from_k(&li.k, w, h).map_err(|_| DropReason::BadCameraInfo)?;
-        let baseline_m = if ri.p[0] > 0.0 { -ri.p[3] / ri.p[0] } else { 0.0 };
-        let base_from_optical = self.lookup(&self.params.base_frame, &left.frame_id).ok_or(DropReason::UnknownFrame)?;
-        let odom_from_base = self.odom_from_base_at(stamp_ns, tol_ns).ok_or(DropReason::NoOdometry)?;
+        let baseline_m = if ri.p[0] > 0.0 {
+            -ri.p[3] / ri.p[0]
+        } else {
+            0.0
+        };
+        let base_from_optical = self
+            .lookup(&self.params.base_frame, &left.frame_id)
+            .ok_or(DropReason::UnknownFrame)?;
+        let odom_from_base = self
+            .odom_from_base_at(stamp_ns, tol_ns)
+            .ok_or(DropReason::NoOdometry)?;
         let attitude = self
             .imu
             .nearest(stamp_ns, tol_ns)
@@ -913,7 +1029,8 @@ impl Pipeline {
         let robot = odom_from_base.translation.vector;
         let max_r2 = self.params.max_range_m * self.params.max_range_m;
         let fb = focal_px * b_m;
-        let mut pts = Vec::with_capacity((w as usize / POINT_STRIDE_PX) * (h as usize / POINT_STRIDE_PX));
+        let mut pts =
+            Vec::with_capacity((w as usize / POINT_STRIDE_PX) * (h as usize / POINT_STRIDE_PX));
         for v in (0..h as usize).step_by(POINT_STRIDE_PX) {
             for u in (0..w as usize).step_by(POINT_STRIDE_PX) {
                 let d = f64::from(disp_px[v * w as usize + u]);
@@ -921,7 +1038,11 @@ impl Pipeline {
                     continue;
                 }
                 let z = fb / d;
-                let p = Point3::new((u as f64 - camera.cx_px) * z / camera.fx_px, (v as f64 - camera.cy_px) * z / camera.fy_px, z);
+                let p = Point3::new(
+                    (u as f64 - camera.cx_px) * z / camera.fx_px,
+                    (v as f64 - camera.cy_px) * z / camera.fy_px,
+                    z,
+                );
                 let q = odom_from_optical.transform_point(&p);
                 let (dx, dy) = (q.x - robot.x, q.y - robot.y);
                 if dx * dx + dy * dy <= max_r2 {
@@ -939,13 +1060,23 @@ impl Pipeline {
                 dirty.insert(c);
             }
         }
-        let mut refit = BTreeSet::new();
-        for c in &dirty {
-            for n in c.with_neighbours() {
-                refit.insert(n);
-            }
-        }
-        let plane_params = PlaneFitParams { min_points: self.params.min_cell_points as usize, ..PlaneFitParams::default() };
+        // Refit the planes of the cells that got points, each at most every PLANE_REFIT_FRAMES
+        // frames (staggered by index) once it has a plane: bounded cost per frame.
+        let phase = self.n_frames % PLANE_REFIT_FRAMES;
+        let refit: Vec<CellIdx> = dirty
+            .into_iter()
+            .filter(|c| {
+                let has = self.cells.get(*c).is_some_and(|i| i.plane.is_some());
+                !has || (i64::from(c.ix) + i64::from(c.iy)).rem_euclid(PLANE_REFIT_FRAMES as i64)
+                    as u64
+                    == phase
+            })
+            .collect();
+        let plane_params = PlaneFitParams {
+            min_points: self.params.min_cell_points as usize,
+            iterations: 5,
+            ..PlaneFitParams::default()
+        };
         let target = self.params.patch_best_range_m;
         for c in refit {
             if !self.cells.in_window(c) {
@@ -978,22 +1109,36 @@ impl Pipeline {
             for ix in rc.ix - reach..=rc.ix + reach {
                 for iy in rc.iy - reach..=rc.iy + reach {
                     let c = CellIdx::new(ix, iy);
-                    let Some(info) = self.cells.get(c) else { continue };
+                    let Some(info) = self.cells.get(c) else {
+                        continue;
+                    };
                     let Some(plane) = info.plane else { continue };
                     let centre = self.grid.centre(c);
                     let gz = plane.centroid.z
                         + plane.gradient().x * (centre.x - plane.centroid.x)
                         + plane.gradient().y * (centre.y - plane.centroid.y);
-                    let Some(obs) =
-                        cell_patch(&self.grid, c, gz, &odom_from_level_base, &base_from_optical, &camera, &patch_params)
-                    else {
+                    let Some(obs) = cell_patch(
+                        &self.grid,
+                        c,
+                        gz,
+                        &odom_from_level_base,
+                        &base_from_optical,
+                        &camera,
+                        &patch_params,
+                    ) else {
                         continue;
                     };
                     if !info.patch.would_keep(obs.ahead_m) {
                         continue;
                     }
                     let crop = crop_picture(&left.picture, &obs.pixel_box);
-                    let patch_info = PatchInfo { features: None, crop: Some(Arc::new(crop)), observed_stamp_ns: stamp_ns, ahead_m: obs.ahead_m, banked: false };
+                    let patch_info = PatchInfo {
+                        features: None,
+                        crop: Some(Arc::new(crop)),
+                        observed_stamp_ns: stamp_ns,
+                        ahead_m: obs.ahead_m,
+                        banked: false,
+                    };
                     if let Some(info) = self.cells.get_mut(c) {
                         info.patch.offer(obs, patch_info);
                     }
@@ -1008,9 +1153,15 @@ impl Pipeline {
         let mut failed = 0u64;
         let keys: Vec<CellIdx> = self.cells.iter().map(|(k, _)| *k).collect();
         for c in keys {
-            let Some(info) = self.cells.get_mut(c) else { continue };
+            let Some(info) = self.cells.get_mut(c) else {
+                continue;
+            };
             info.slope_deg = info.plane.map(|p| p.slopes_deg(heading).0);
-            info.prediction = match (&model, info.slope_deg, info.patch.best().and_then(|(_, p)| p.features.as_deref())) {
+            info.prediction = match (
+                &model,
+                info.slope_deg,
+                info.patch.best().and_then(|(_, p)| p.features.as_deref()),
+            ) {
                 (Some(m), Some(s), Some(f)) => match m.predict(f, s) {
                     Ok(p) => Some(p),
                     Err(_) => {
@@ -1027,13 +1178,19 @@ impl Pipeline {
         Ok(())
     }
 
-    fn stereo(&mut self, left: &GrayImage, right: &GrayImage) -> std::result::Result<Vec<f32>, DropReason> {
+    fn stereo(
+        &mut self,
+        left: &GrayImage,
+        right: &GrayImage,
+    ) -> std::result::Result<Vec<f32>, DropReason> {
         if self.matcher.is_none() {
             let p = SgmParams::default().num_disparities(self.params.max_disparity_px as usize);
             self.matcher = Some(SgmMatcher::new(p).map_err(|_| DropReason::StereoFailed)?);
         }
         let m = self.matcher.as_mut().ok_or(DropReason::StereoFailed)?;
-        let d = m.compute(left, right).map_err(|_| DropReason::StereoFailed)?;
+        let d = m
+            .compute(left, right)
+            .map_err(|_| DropReason::StereoFailed)?;
         Ok(d.as_slice().to_vec())
     }
 
@@ -1041,12 +1198,19 @@ impl Pipeline {
     fn ensure_features(&mut self, c: CellIdx) {
         let feat = self.featurizer.clone();
         let target = self.params.patch_best_range_m;
-        let Some(info) = self.cells.get_mut(c) else { return };
-        let needs = info.patch.best().is_some_and(|(_, p)| p.features.is_none() && p.crop.is_some());
+        let Some(info) = self.cells.get_mut(c) else {
+            return;
+        };
+        let needs = info
+            .patch
+            .best()
+            .is_some_and(|(_, p)| p.features.is_none() && p.crop.is_some());
         if !needs {
             return;
         }
-        let Some((obs, mut p)) = info.patch.take() else { return };
+        let Some((obs, mut p)) = info.patch.take() else {
+            return;
+        };
         let mut failed = false;
         let mut bank = None;
         if let Some(crop) = p.crop.clone() {
@@ -1081,18 +1245,26 @@ impl Pipeline {
 
     /// Fits the texton featurizer once enough patches are banked (then computes pending features).
     fn maybe_fit_featurizer(&mut self) {
-        if self.featurizer.is_some() || self.featurizer_bank.len() < self.params.featurizer_fit_patches as usize {
+        if self.featurizer.is_some()
+            || self.featurizer_bank.len() < self.params.featurizer_fit_patches as usize
+        {
             return;
         }
         let mut fp = FeaturizerParams::new(FeatureKind::Texton);
         fp.texton.seed = self.params.seed as u64;
-        let refs: Vec<PatchRef<'_>> = self.featurizer_bank.iter().map(|p| picture_ref(p)).collect();
+        let refs: Vec<PatchRef<'_>> = self
+            .featurizer_bank
+            .iter()
+            .map(|p| picture_ref(p))
+            .collect();
         match fp.fit(&refs) {
             Ok(f) => {
                 tracing::info!(n = refs.len(), dim = f.dim(), "texton featurizer fit");
                 match serde_json::to_string(&f) {
                     Ok(text) => {
-                        if let Err(e) = persist::write_atomic(&self.data_dir.join("featurizer.json"), &text) {
+                        if let Err(e) =
+                            persist::write_atomic(&self.data_dir.join("featurizer.json"), &text)
+                        {
                             tracing::error!("featurizer not saved: {e}");
                         }
                     }
@@ -1120,22 +1292,35 @@ impl Pipeline {
         if !path.exists() {
             return Ok(());
         }
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| PipelineError::Io { path: path.display().to_string(), reason: e.to_string() })?;
-        let f: Featurizer = serde_json::from_str(&text)
-            .map_err(|e| PipelineError::Model { path: path.display().to_string(), reason: e.to_string() })?;
+        let text = std::fs::read_to_string(&path).map_err(|e| PipelineError::Io {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        let f: Featurizer = serde_json::from_str(&text).map_err(|e| PipelineError::Model {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
         self.featurizer = Some(Arc::new(f));
         Ok(())
     }
 
     fn publish_maps(&mut self, stamp_ns: i64, out: &mut Vec<Output>) {
         let Some(win) = self.window() else { return };
-        out.extend(output::maps(&self.params, &win, &self.cells, self.model.is_some(), stamp_ns));
+        out.extend(output::maps(
+            &self.params,
+            &win,
+            &self.cells,
+            self.model.is_some(),
+            stamp_ns,
+        ));
         if !self.filter_info_sent {
             out.push(Output::filter_info(&self.params, stamp_ns));
             self.filter_info_sent = true;
         }
-        if self.n_frames % self.params.status_every_frames as u64 == 0 {
+        if self
+            .n_frames
+            .is_multiple_of(self.params.status_every_frames as u64)
+        {
             out.push(Output::status(&self.params, &self.status(), stamp_ns));
         }
     }
@@ -1153,15 +1338,28 @@ pub fn picture_ref(p: &Picture) -> PatchRef<'_> {
 pub fn crop_picture(p: &Picture, b: &slipmap_geometry::patch::PixelBox) -> Picture {
     let (w, h) = (b.width(), b.height());
     match p {
-        Picture::Rgb(i) => Picture::Rgb(RgbImage::from_fn(w, h, |x, y| *i.get_pixel((b.u_min + x).min(i.width() - 1), (b.v_min + y).min(i.height() - 1)))),
-        Picture::Gray(i) => Picture::Gray(GrayImage::from_fn(w, h, |x, y| *i.get_pixel((b.u_min + x).min(i.width() - 1), (b.v_min + y).min(i.height() - 1)))),
+        Picture::Rgb(i) => Picture::Rgb(RgbImage::from_fn(w, h, |x, y| {
+            *i.get_pixel(
+                (b.u_min + x).min(i.width() - 1),
+                (b.v_min + y).min(i.height() - 1),
+            )
+        })),
+        Picture::Gray(i) => Picture::Gray(GrayImage::from_fn(w, h, |x, y| {
+            *i.get_pixel(
+                (b.u_min + x).min(i.width() - 1),
+                (b.v_min + y).min(i.height() - 1),
+            )
+        })),
     }
 }
 
 /// Learner parameters of the pipeline for one scenario.
 pub fn em_params(params: &Params, scenario: Scenario) -> slipmap_learn::SlipEmParams {
     let classes = if params.n_classes == 0 {
-        ClassCount::Auto { min: 1, max: params.max_classes as usize }
+        ClassCount::Auto {
+            min: 1,
+            max: params.max_classes as usize,
+        }
     } else {
         ClassCount::Fixed(params.n_classes as usize)
     };
@@ -1185,9 +1383,14 @@ fn train_model(
     slip: Vec<f64>,
     warm: Option<SlipModel>,
 ) -> Result<SlipModel> {
-    let ds = SlipDataset::new(d.max(1), feats, slope, slip).map_err(|e| PipelineError::Training { reason: e.to_string() })?;
+    let ds =
+        SlipDataset::new(d.max(1), feats, slope, slip).map_err(|e| PipelineError::Training {
+            reason: e.to_string(),
+        })?;
     let base = em_params(params, Scenario::Automatic);
-    let cold = base.fit(&ds).map_err(|e| PipelineError::Training { reason: e.to_string() });
+    let cold = base.fit(&ds).map_err(|e| PipelineError::Training {
+        reason: e.to_string(),
+    });
     let warm_fit = match (warm, params.n_classes) {
         (Some(m), k) if k > 0 && m.n_features() == d && m.n_classes() == k as usize => {
             base.clone().warm_start(Some(m)).fit(&ds).ok()
@@ -1195,7 +1398,11 @@ fn train_model(
         _ => None,
     };
     match (cold, warm_fit) {
-        (Ok(c), Some(w)) => Ok(if w.summary().log_likelihood > c.summary().log_likelihood { w } else { c }),
+        (Ok(c), Some(w)) => Ok(if w.summary().log_likelihood > c.summary().log_likelihood {
+            w
+        } else {
+            c
+        }),
         (Ok(c), None) => Ok(c),
         (Err(_), Some(w)) => Ok(w),
         (Err(e), None) => Err(e),
@@ -1204,10 +1411,16 @@ fn train_model(
 
 /// A model snapshot file: pipeline bookkeeping around the learner's versioned JSON.
 fn snapshot_json(model: &SlipModel, version: u32, n_samples: usize) -> Result<String> {
-    let m = model.to_json().map_err(|e| PipelineError::Training { reason: e.to_string() })?;
-    let mv: serde_json::Value = serde_json::from_str(&m).map_err(|e| PipelineError::Training { reason: e.to_string() })?;
+    let m = model.to_json().map_err(|e| PipelineError::Training {
+        reason: e.to_string(),
+    })?;
+    let mv: serde_json::Value = serde_json::from_str(&m).map_err(|e| PipelineError::Training {
+        reason: e.to_string(),
+    })?;
     let v = serde_json::json!({"format": 1, "model_version": version, "n_samples": n_samples, "model": mv});
-    serde_json::to_string_pretty(&v).map_err(|e| PipelineError::Training { reason: e.to_string() })
+    serde_json::to_string_pretty(&v).map_err(|e| PipelineError::Training {
+        reason: e.to_string(),
+    })
 }
 
 /// Parses a snapshot written by [`snapshot_json`] (or a bare learner model JSON).

@@ -23,7 +23,10 @@ impl WindowGeometry {
 
     /// Lowest cell index (min x, min y corner).
     pub fn first_cell(&self) -> CellIdx {
-        CellIdx::new(self.centre.ix - self.half_cells, self.centre.iy - self.half_cells)
+        CellIdx::new(
+            self.centre.ix - self.half_cells,
+            self.centre.iy - self.half_cells,
+        )
     }
 
     /// Position (m, odom) of the window's (min x, min y) corner.
@@ -42,7 +45,10 @@ impl WindowGeometry {
     /// Row-major index of a cell in the window, `None` outside.
     pub fn index_of(&self, idx: CellIdx) -> Option<usize> {
         let c = self.first_cell();
-        let (dx, dy) = (i64::from(idx.ix) - i64::from(c.ix), i64::from(idx.iy) - i64::from(c.iy));
+        let (dx, dy) = (
+            i64::from(idx.ix) - i64::from(c.ix),
+            i64::from(idx.iy) - i64::from(c.iy),
+        );
         let n = i64::from(self.side_cells());
         ((0..n).contains(&dx) && (0..n).contains(&dy)).then(|| (dy * n + dx) as usize)
     }
@@ -86,7 +92,11 @@ mod tests {
 
     #[test]
     fn window_layout_row_major_from_min_corner() {
-        let w = WindowGeometry { centre: CellIdx::new(10, -3), half_cells: 2, cell_m: 0.4 };
+        let w = WindowGeometry {
+            centre: CellIdx::new(10, -3),
+            half_cells: 2,
+            cell_m: 0.4,
+        };
         assert_eq!(w.side_cells(), 5);
         let (x0, y0) = w.origin_in_odom_m();
         assert!((x0 - 3.2).abs() < 1e-12 && (y0 + 2.0).abs() < 1e-12);

@@ -5,6 +5,9 @@
 
 use std::collections::VecDeque;
 
+/// Two stamped values around a stamp: (older stamp ns, value), (newer stamp ns, value).
+pub type Bracket<'a, T> = ((i64, &'a T), (i64, &'a T));
+
 /// A bounded buffer of stamped values in increasing stamp order.
 #[derive(Debug, Clone)]
 pub struct StampBuffer<T> {
@@ -27,7 +30,10 @@ pub enum PushError {
 impl<T> StampBuffer<T> {
     /// An empty buffer holding at most `capacity` values (at least 1).
     pub fn new(capacity: usize) -> Self {
-        Self { capacity: capacity.max(1), items: VecDeque::new() }
+        Self {
+            capacity: capacity.max(1),
+            items: VecDeque::new(),
+        }
     }
 
     /// Appends a value; refuses stamps older than the newest (equal stamps replace it).
@@ -35,7 +41,10 @@ impl<T> StampBuffer<T> {
         if let Some((newest_ns, _)) = self.items.back() {
             let newest_ns = *newest_ns;
             if stamp_ns < newest_ns {
-                return Err(PushError::OutOfOrder { stamp_ns, newest_ns });
+                return Err(PushError::OutOfOrder {
+                    stamp_ns,
+                    newest_ns,
+                });
             }
             if stamp_ns == newest_ns {
                 self.items.pop_back();
@@ -85,11 +94,12 @@ impl<T> StampBuffer<T> {
                 }
             }
         }
-        best.and_then(|(_, i)| self.items.get(i)).map(|(s, v)| (*s, v))
+        best.and_then(|(_, i)| self.items.get(i))
+            .map(|(s, v)| (*s, v))
     }
 
     /// The two values bracketing `stamp_ns` (older <= stamp <= newer), both within `tolerance_ns` of it.
-    pub fn bracket(&self, stamp_ns: i64, tolerance_ns: i64) -> Option<((i64, &T), (i64, &T))> {
+    pub fn bracket(&self, stamp_ns: i64, tolerance_ns: i64) -> Option<Bracket<'_, T>> {
         let idx = self.items.partition_point(|(s, _)| *s <= stamp_ns);
         let a = self.items.get(idx.checked_sub(1)?)?;
         let b = self.items.get(idx).unwrap_or(a);
@@ -135,8 +145,17 @@ mod tests {
             b.push(s, s * 2).unwrap();
         }
         assert_eq!(b.len(), 3);
-        assert_eq!(b.iter().map(|(s, _)| s).collect::<Vec<_>>(), vec![20, 30, 40]);
-        assert_eq!(b.push(35, 0), Err(PushError::OutOfOrder { stamp_ns: 35, newest_ns: 40 }));
+        assert_eq!(
+            b.iter().map(|(s, _)| s).collect::<Vec<_>>(),
+            vec![20, 30, 40]
+        );
+        assert_eq!(
+            b.push(35, 0),
+            Err(PushError::OutOfOrder {
+                stamp_ns: 35,
+                newest_ns: 40
+            })
+        );
         b.push(40, 1).unwrap();
         assert_eq!(b.newest(), Some((40, &1)));
     }

@@ -61,7 +61,9 @@ impl<M: Send + 'static> Trainer<M> {
             .num_threads(threads.max(1))
             .thread_name(|i| format!("slipmap-train-{i}"))
             .build()
-            .map_err(|e| PipelineError::TrainerGone { reason: format!("cannot build the training thread pool: {e}") })?;
+            .map_err(|e| PipelineError::TrainerGone {
+                reason: format!("cannot build the training thread pool: {e}"),
+            })?;
         let handle = std::thread::Builder::new()
             .name("slipmap-trainer".into())
             .spawn(move || {
@@ -70,13 +72,28 @@ impl<M: Send + 'static> Trainer<M> {
                     let run = job.run;
                     let result = pool.install(run);
                     let train_ms = t0.elapsed().as_secs_f64() * 1e3;
-                    if res_tx.send(TrainOutcome { info: job.info, result, train_ms }).is_err() {
+                    if res_tx
+                        .send(TrainOutcome {
+                            info: job.info,
+                            result,
+                            train_ms,
+                        })
+                        .is_err()
+                    {
                         break;
                     }
                 }
             })
-            .map_err(|e| PipelineError::TrainerGone { reason: format!("cannot spawn the trainer thread: {e}") })?;
-        Ok(Self { tx: Some(tx), rx, handle: Some(handle), in_flight: None, next_id: 0 })
+            .map_err(|e| PipelineError::TrainerGone {
+                reason: format!("cannot spawn the trainer thread: {e}"),
+            })?;
+        Ok(Self {
+            tx: Some(tx),
+            rx,
+            handle: Some(handle),
+            in_flight: None,
+            next_id: 0,
+        })
     }
 
     /// The job being trained, if any.
@@ -85,15 +102,28 @@ impl<M: Send + 'static> Trainer<M> {
     }
 
     /// Starts a job unless one is running (returns its info, or `None` when busy).
-    pub fn submit(&mut self, trigger_stamp_ns: i64, n_samples: usize, run: JobFn<M>) -> Result<Option<JobInfo>> {
+    pub fn submit(
+        &mut self,
+        trigger_stamp_ns: i64,
+        n_samples: usize,
+        run: JobFn<M>,
+    ) -> Result<Option<JobInfo>> {
         if self.in_flight.is_some() {
             return Ok(None);
         }
-        let info = JobInfo { id: self.next_id, trigger_stamp_ns, n_samples };
+        let info = JobInfo {
+            id: self.next_id,
+            trigger_stamp_ns,
+            n_samples,
+        };
         self.next_id += 1;
-        let tx = self.tx.as_ref().ok_or_else(|| PipelineError::TrainerGone { reason: "trainer shut down".into() })?;
+        let tx = self.tx.as_ref().ok_or_else(|| PipelineError::TrainerGone {
+            reason: "trainer shut down".into(),
+        })?;
         tx.send(Job { info, run })
-            .map_err(|_| PipelineError::TrainerGone { reason: "the trainer thread exited (a job panicked?)".into() })?;
+            .map_err(|_| PipelineError::TrainerGone {
+                reason: "the trainer thread exited (a job panicked?)".into(),
+            })?;
         self.in_flight = Some(info);
         Ok(Some(info))
     }
@@ -110,10 +140,9 @@ impl<M: Send + 'static> Trainer<M> {
         if self.in_flight.is_none() {
             return Ok(None);
         }
-        let out = self
-            .rx
-            .recv()
-            .map_err(|_| PipelineError::TrainerGone { reason: "the trainer thread exited (a job panicked?)".into() })?;
+        let out = self.rx.recv().map_err(|_| PipelineError::TrainerGone {
+            reason: "the trainer thread exited (a job panicked?)".into(),
+        })?;
         self.in_flight = None;
         Ok(Some(out))
     }
@@ -137,21 +166,35 @@ mod tests {
         let mut t: Trainer<usize> = Trainer::new(1).unwrap();
         let (gate_tx, gate_rx) = crossbeam_channel::bounded::<()>(0);
         let a = t
-            .submit(5, 10, Box::new(move || {
-                gate_rx.recv().ok();
-                Ok(42)
-            }))
+            .submit(
+                5,
+                10,
+                Box::new(move || {
+                    gate_rx.recv().ok();
+                    Ok(42)
+                }),
+            )
             .unwrap()
             .unwrap();
         assert_eq!(a.id, 0);
-        assert!(t.submit(6, 11, Box::new(|| Ok(1))).unwrap().is_none(), "busy trainer refuses");
+        assert!(
+            t.submit(6, 11, Box::new(|| Ok(1))).unwrap().is_none(),
+            "busy trainer refuses"
+        );
         assert!(t.try_take().is_none(), "job is blocked, nothing ready");
         gate_tx.send(()).unwrap();
         let out = t.wait().unwrap().unwrap();
         assert_eq!(out.info, a);
         assert_eq!(out.result.unwrap(), 42);
         assert!(t.wait().unwrap().is_none());
-        let b = t.submit(7, 12, Box::new(|| Err(PipelineError::Training { reason: "x".into() }))).unwrap().unwrap();
+        let b = t
+            .submit(
+                7,
+                12,
+                Box::new(|| Err(PipelineError::Training { reason: "x".into() })),
+            )
+            .unwrap()
+            .unwrap();
         assert_eq!(b.id, 1);
         assert!(t.wait().unwrap().unwrap().result.is_err());
     }

@@ -1,6 +1,6 @@
 //! Writes a bag like `slipmap sim` does (for timing the simulator without building the CLI).
 //!
-//! `cargo run --release -p slipmap-sim --example write_bag -- config/worlds/park.yaml 120 1 /tmp/park`
+//! `cargo run --release -p slipmap-sim --example write_bag -- config/worlds/park.yaml 120 1 /tmp/park [WIDTH HEIGHT]`
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -10,13 +10,22 @@ use slipmap_sim::{SimParams, Simulator, World};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().collect();
     if a.len() < 5 {
-        return Err("usage: write_bag WORLD.yaml SECONDS SEED OUT".into());
+        return Err("usage: write_bag WORLD.yaml SECONDS SEED OUT [WIDTH HEIGHT]".into());
     }
     let t0 = Instant::now();
     let world = Arc::new(World::load(&a[1])?);
-    let params = SimParams::from_world(&world, a[2].parse()?);
+    let mut params = SimParams::from_world(&world, a[2].parse()?);
+    if let (Some(w), Some(h)) = (a.get(5), a.get(6)) {
+        params.sensors.camera.width = w.parse()?;
+        params.sensors.camera.height = h.parse()?;
+    }
     let mut sim = Simulator::new(world, params, a[3].parse()?)?;
-    let s = slipmap_sim::bag::write_bag(&mut sim, std::path::Path::new(&a[4]), Default::default(), |_, _| {})?;
+    let s = slipmap_sim::bag::write_bag(
+        &mut sim,
+        std::path::Path::new(&a[4]),
+        Default::default(),
+        |_, _| {},
+    )?;
     println!(
         "{} messages, {} stereo frames, {:.1} MB in {:.1} s",
         s.messages,

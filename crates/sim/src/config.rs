@@ -95,7 +95,7 @@ pub struct HillConfig {
     /// Standard deviations along the hill's own axes (m); max slope ~ atan(0.61 h / sigma).
     pub sigma_m: [f64; 2],
     /// Standard deviation on the +first-axis side (m), making the hill asymmetric: a rover
-    /// driving along +first axis climbs the `sigma_m[0]` side and descends this one. Default: sigma_m[0].
+    /// driving along +first axis climbs the `sigma_m[0]` side and descends this one. Default: `sigma_m[0]`.
     #[serde(default)]
     pub sigma_back_m: Option<f64>,
     /// Rotation of the hill's first axis from odom x (degrees, counter-clockwise). Default 0.
@@ -224,7 +224,7 @@ impl SlipCurve {
                 if !max_pct.is_finite() || !center_deg.is_finite() {
                     return Err(invalid(field, format!("{max_pct}, {center_deg}"), "finite"));
                 }
-                if !(*scale_deg > 0.0) || !scale_deg.is_finite() {
+                if scale_deg.is_nan() || *scale_deg <= 0.0 || !scale_deg.is_finite() {
                     return Err(invalid(&format!("{field}.scale_deg"), scale_deg, "> 0"));
                 }
             }
@@ -662,7 +662,7 @@ fn non_negative(field: &str, v: f64) -> Result<()> {
 }
 
 fn divides(field: &str, rate_hz: u32, physics_rate_hz: u32) -> Result<()> {
-    if rate_hz == 0 || physics_rate_hz % rate_hz != 0 {
+    if rate_hz == 0 || !physics_rate_hz.is_multiple_of(rate_hz) {
         Err(invalid(
             field,
             rate_hz,
@@ -699,7 +699,11 @@ impl SensorsConfig {
             ));
         }
         if !(c.hfov_deg > 1.0 && c.hfov_deg < 170.0) {
-            return Err(invalid("sensors.camera.hfov_deg", c.hfov_deg, "in (1, 170)"));
+            return Err(invalid(
+                "sensors.camera.hfov_deg",
+                c.hfov_deg,
+                "in (1, 170)",
+            ));
         }
         positive("sensors.camera.baseline_m", c.baseline_m)?;
         positive("sensors.camera.max_range_m", c.max_range_m)?;
@@ -721,10 +725,22 @@ impl SensorsConfig {
             ("sensors.imu.accel_noise_mps2", i.accel_noise_mps2),
             ("sensors.imu.accel_bias_mps2", i.accel_bias_mps2),
             ("sensors.imu.tilt_noise_deg", i.tilt_noise_deg),
-            ("sensors.imu.yaw_drift_deg_per_sqrt_s", i.yaw_drift_deg_per_sqrt_s),
-            ("sensors.wheel_odom.wheel_noise_rps", self.wheel_odom.wheel_noise_rps),
-            ("sensors.vo.translation_noise_frac", self.vo.translation_noise_frac),
-            ("sensors.vo.translation_noise_m", self.vo.translation_noise_m),
+            (
+                "sensors.imu.yaw_drift_deg_per_sqrt_s",
+                i.yaw_drift_deg_per_sqrt_s,
+            ),
+            (
+                "sensors.wheel_odom.wheel_noise_rps",
+                self.wheel_odom.wheel_noise_rps,
+            ),
+            (
+                "sensors.vo.translation_noise_frac",
+                self.vo.translation_noise_frac,
+            ),
+            (
+                "sensors.vo.translation_noise_m",
+                self.vo.translation_noise_m,
+            ),
             ("sensors.vo.rotation_noise_deg", self.vo.rotation_noise_deg),
             ("sensors.vo.scale_bias_frac", self.vo.scale_bias_frac),
         ] {
@@ -748,7 +764,11 @@ impl WorldConfig {
         positive("size_m[0]", self.size_m[0])?;
         positive("size_m[1]", self.size_m[1])?;
         if self.origin_m.iter().any(|v| !v.is_finite()) {
-            return Err(invalid("origin_m", format!("{:?}", self.origin_m), "finite"));
+            return Err(invalid(
+                "origin_m",
+                format!("{:?}", self.origin_m),
+                "finite",
+            ));
         }
         let h = &self.heightmap;
         positive("heightmap.resolution_m", h.resolution_m)?;
@@ -783,7 +803,11 @@ impl WorldConfig {
             return Err(invalid("terrains", "[]", "a non-empty list"));
         }
         if self.terrains.len() > 250 {
-            return Err(invalid("terrains", self.terrains.len(), "at most 250 terrains"));
+            return Err(invalid(
+                "terrains",
+                self.terrains.len(),
+                "at most 250 terrains",
+            ));
         }
         for (k, t) in self.terrains.iter().enumerate() {
             if self.terrains[..k].iter().any(|o| o.name == t.name) {
@@ -865,7 +889,7 @@ impl WorldConfig {
         }
         for (k, w) in r.waypoints_m.windows(2).enumerate() {
             let d = ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
-            if !(d > 1e-3) {
+            if d.is_nan() || d <= 1e-3 {
                 return Err(invalid(
                     &format!("rover.waypoints_m[{}]", k + 1),
                     format!("{:?}", w[1]),

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     /// The world yaml could not be read from disk.
-    #[error("cannot read world file {path}: {source}")]
+    #[error("cannot read world file {path}")]
     ReadWorld {
         /// Path of the world yaml.
         path: PathBuf,
@@ -45,7 +45,7 @@ pub enum SimError {
         rule: String,
     },
     /// The bag writer failed.
-    #[error("bag output failed: {0}")]
+    #[error(transparent)]
     Bag(#[from] slipmap_bag::BagError),
     /// Converting or writing a message failed.
     #[error("message output failed on topic {topic}: {message}")]

@@ -4,8 +4,12 @@
 //! ray's elevation, so every ray starts just short of the hit of the pixel below it (restarting
 //! from the camera when that guess lies under the ground). Steps are conservative (the gap above
 //! the ground divided by the fastest rate the ray can close it, from the heightmap's gradient
-//! bound), with a floor proportional to range, and the crossing is refined by two secant steps.
-//! Columns run in parallel with rayon; every pixel is a pure function of (pose, seed, frame,
+//! bound), with a floor proportional to range, and the crossing is refined by one secant step
+//! plus a linear interpolation. Before stepping, the hit predicted from the spacing of the
+//! column's last two hits is probed (independently of the start point, so both lookups overlap):
+//! when it is under the ground it closes the bracket at once, which is the common case.
+//! Groups of four columns are interleaved pixel by pixel (independent dependency chains) and the
+//! groups run in parallel with rayon; every pixel is a pure function of (pose, seed, frame,
 //! pixel), so the output does not depend on the thread schedule.
 
 use nalgebra::{Isometry3, Vector3};
@@ -68,6 +72,7 @@ pub struct RenderedImage {
 #[derive(Debug, Clone)]
 pub struct Renderer {
     shade: Vec<f32>,
+    shade_inv_res: f32,
     noise_std_dn: f32,
     max_range_m: f32,
     sky_rgb: [f32; 3],
@@ -81,6 +86,8 @@ struct Ray {
 
 const SECANT_ITERS: usize = 1;
 const MAX_STEPS: usize = 400;
+/// Image columns rendered together (interleaved) by one task.
+const COLUMN_GROUP: usize = 4;
 
 impl Renderer {
     /// Prepares lighting (Lambert shading per heightmap sample) for a world and camera config.
@@ -104,6 +111,7 @@ impl Renderer {
         }
         Self {
             shade,
+            shade_inv_res: (1.0 / hm.resolution_m) as f32,
             noise_std_dn: cam.noise_std_dn as f32,
             max_range_m: cam.max_range_m as f32,
             sky_rgb: [178.0, 196.0, 222.0],
@@ -133,10 +141,14 @@ impl Renderer {
         ];
         let t = odom_from_optical.translation.vector;
         let o = [t.x as f32, t.y as f32, t.z as f32];
-        // Columns in parallel; each yields (bytes, depth) for its pixels bottom-up.
-        let cols: Vec<(Vec<u8>, Vec<f32>)> = (0..w)
+        // Groups of columns in parallel; each yields (bytes, depth) per column, bottom-up.
+        let cols: Vec<(Vec<u8>, Vec<f32>)> = (0..w.div_ceil(COLUMN_GROUP))
             .into_par_iter()
-            .map(|u| self.render_column(world, intr, &r, o, u, encoding, noise_key, with_depth))
+            .flat_map_iter(|g| {
+                let u0 = g * COLUMN_GROUP;
+                let n = COLUMN_GROUP.min(w - u0);
+                self.render_columns(world, intr, &r, o, u0, n, encoding, noise_key, with_depth)
+            })
             .collect();
         let mut data = vec![0u8; w * h * ch];
         let mut depth = if with_depth {
@@ -162,90 +174,137 @@ impl Renderer {
         }
     }
 
+    /// Renders the columns `u0..u0 + n` (bottom-up), interleaving them pixel by pixel: each
+    /// column's march depends on its previous row's hit, so running several independent columns
+    /// side by side lets the CPU overlap their dependency chains.
     #[allow(clippy::too_many_arguments)]
-    fn render_column(
+    fn render_columns(
         &self,
         world: &World,
         intr: &Intrinsics,
         r: &[[f32; 3]; 3],
         o: [f32; 3],
-        u: usize,
+        u0: usize,
+        n: usize,
         encoding: Encoding,
         noise_key: u64,
         with_depth: bool,
-    ) -> (Vec<u8>, Vec<f32>) {
+    ) -> Vec<(Vec<u8>, Vec<f32>)> {
         let h = intr.height as usize;
         let ch = encoding.channels();
-        let mut bytes = vec![0u8; h * ch];
-        let mut depth = if with_depth { vec![f32::INFINITY; h] } else { Vec::new() };
+        let mut out: Vec<(Vec<u8>, Vec<f32>)> = (0..n)
+            .map(|_| {
+                let depth = if with_depth {
+                    vec![f32::INFINITY; h]
+                } else {
+                    Vec::new()
+                };
+                (vec![0u8; h * ch], depth)
+            })
+            .collect();
         let hm = &world.heightmap;
         let b = hm.bounds_m();
         let bounds = [b[0] as f32, b[1] as f32, b[2] as f32, b[3] as f32];
         let fx = intr.fx_px as f32;
-        let fy = intr.fy_px as f32;
-        let xc = (u as f32 - intr.cx_px as f32) / fx;
-        let mut t_prev = 0f32;
+        let inv_fx = 1.0 / fx;
+        let inv_fy = 1.0 / intr.fy_px as f32;
+        // Per column: its part of the odom direction r * (xc, yc, 1) (everything but yc), the
+        // last hit distance and the one before it (0 after sky).
+        let mut lanes: Vec<([f32; 3], f32, f32)> = (u0..u0 + n)
+            .map(|u| {
+                let xc = (u as f32 - intr.cx_px as f32) * inv_fx;
+                let col = [
+                    r[0][0] * xc + r[0][2],
+                    r[1][0] * xc + r[1][2],
+                    r[2][0] * xc + r[2][2],
+                ];
+                (col, 0.0, 0.0)
+            })
+            .collect();
+        let cm = &world.class_map;
+        let cm_inv = (1.0 / cm.resolution_m) as f32;
+        let cm_o = [cm.origin_m[0] as f32, cm.origin_m[1] as f32];
+        let last_terrain = world.terrains.len() - 1;
+        let mono = encoding == Encoding::Mono8;
         for v in (0..h).rev() {
-            let yc = (v as f32 - intr.cy_px as f32) / fy;
-            // Direction in odom (unnormalised optical (xc, yc, 1)); z_cam per unit t = 1/|dir|.
-            let dn = [xc, yc, 1.0f32];
-            let mut d = [0f32; 3];
-            for (k, dk) in d.iter_mut().enumerate() {
-                *dk = r[k][0] * dn[0] + r[k][1] * dn[1] + r[k][2] * dn[2];
-            }
-            let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            for dk in d.iter_mut() {
-                *dk /= norm;
-            }
-            let ray = Ray { o, d };
-            let hit = self.march(world, &ray, bounds, t_prev * 0.99);
-            let pix = v * ch;
-            let mono = encoding == Encoding::Mono8;
-            let (rgb, z_opt) = match hit {
-                Some(t) => {
-                    t_prev = t;
-                    let px = o[0] + d[0] * t;
-                    let py = o[1] + d[1] * t;
-                    let class = world.class_map.class_f32(px, py) as usize;
-                    let terrain = &world.terrains[class.min(world.terrains.len() - 1)];
-                    let grazing = (-d[2]).clamp(0.05, 1.0).sqrt();
-                    let footprint = t / fx / grazing;
-                    let s = self.shade_at(hm, px, py);
-                    let c = if mono {
-                        let g = terrain.texture.sample_grey(px, py, footprint);
-                        [g, g, g]
-                    } else {
-                        terrain.texture.sample(px, py, footprint)
-                    };
-                    ([c[0] * s, c[1] * s, c[2] * s], t / norm)
+            let yc = (v as f32 - intr.cy_px as f32) * inv_fy;
+            for (j, ((col, t_prev, t_prev2), (bytes, depth))) in
+                lanes.iter_mut().zip(out.iter_mut()).enumerate()
+            {
+                let u = u0 + j;
+                // Direction in odom (unnormalised optical (xc, yc, 1)); z_cam per unit t = 1/|dir|.
+                let mut d = [
+                    col[0] + r[0][1] * yc,
+                    col[1] + r[1][1] * yc,
+                    col[2] + r[2][1] * yc,
+                ];
+                let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                let inv_norm = 1.0 / norm;
+                for dk in d.iter_mut() {
+                    *dk *= inv_norm;
                 }
-                None => {
-                    let e = d[2].clamp(0.0, 1.0);
-                    let k = 1.0 - 0.25 * e;
-                    (
-                        [self.sky_rgb[0] * k, self.sky_rgb[1] * k, self.sky_rgb[2] * k],
-                        f32::INFINITY,
-                    )
-                }
-            };
-            if with_depth {
-                depth[v] = z_opt;
-            }
-            let key = mix64(noise_key ^ mix64(((v as u64) << 20) ^ u as u64));
-            if mono {
-                let g = if hit.is_some() {
-                    rgb[0]
+                let ray = Ray { o, d };
+                // Predicted hit: extrapolate the spacing of the last two hits of this column.
+                let t_pred = if *t_prev2 > 0.0 {
+                    *t_prev + 1.5 * (*t_prev - *t_prev2).max(0.0) + 0.002 * *t_prev
                 } else {
-                    0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2]
+                    0.0
                 };
-                bytes[pix] = quantise(g + self.noise(key, 0));
-            } else {
-                for c in 0..3 {
-                    bytes[pix + c] = quantise(rgb[c] + self.noise(key, c as u32));
+                let hit = self.march(world, &ray, bounds, *t_prev * 0.998, t_pred);
+                *t_prev2 = if hit.is_some() { *t_prev } else { 0.0 };
+                let pix = v * ch;
+                let (rgb, z_opt) = match hit {
+                    Some(t) => {
+                        *t_prev = t;
+                        let px = o[0] + d[0] * t;
+                        let py = o[1] + d[1] * t;
+                        let cx = (((px - cm_o[0]) * cm_inv).max(0.0) as usize).min(cm.nx - 1);
+                        let cy = (((py - cm_o[1]) * cm_inv).max(0.0) as usize).min(cm.ny - 1);
+                        let class = cm.classes[cy * cm.nx + cx] as usize;
+                        let terrain = &world.terrains[class.min(last_terrain)];
+                        let grazing = (-d[2]).clamp(0.05, 1.0).sqrt();
+                        let footprint = t * inv_fx / grazing;
+                        let s = self.shade_at(hm, px, py);
+                        let c = if mono {
+                            let g = terrain.texture.sample_grey(px, py, footprint);
+                            [g, g, g]
+                        } else {
+                            terrain.texture.sample(px, py, footprint)
+                        };
+                        ([c[0] * s, c[1] * s, c[2] * s], t * inv_norm)
+                    }
+                    None => {
+                        let e = d[2].clamp(0.0, 1.0);
+                        let k = 1.0 - 0.25 * e;
+                        (
+                            [
+                                self.sky_rgb[0] * k,
+                                self.sky_rgb[1] * k,
+                                self.sky_rgb[2] * k,
+                            ],
+                            f32::INFINITY,
+                        )
+                    }
+                };
+                if with_depth {
+                    depth[v] = z_opt;
+                }
+                let key = mix64(noise_key ^ mix64(((v as u64) << 20) ^ u as u64));
+                if mono {
+                    let g = if hit.is_some() {
+                        rgb[0]
+                    } else {
+                        0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2]
+                    };
+                    bytes[pix] = quantise(g + self.noise(key, 0));
+                } else {
+                    for c in 0..3 {
+                        bytes[pix + c] = quantise(rgb[c] + self.noise(key, c as u32));
+                    }
                 }
             }
         }
-        (bytes, depth)
+        out
     }
 
     /// Triangular pixel noise with the configured standard deviation (grey levels).
@@ -262,7 +321,7 @@ impl Renderer {
 
     #[inline]
     fn shade_at(&self, hm: &crate::terrain::Heightmap, x: f32, y: f32) -> f32 {
-        let inv = 1.0 / hm.resolution_m as f32;
+        let inv = self.shade_inv_res;
         let fx = ((x - hm.origin_m[0] as f32) * inv).clamp(0.0, (hm.nx - 1) as f32 - 1e-3);
         let fy = ((y - hm.origin_m[1] as f32) * inv).clamp(0.0, (hm.ny - 1) as f32 - 1e-3);
         let ix = fx as usize;
@@ -278,7 +337,14 @@ impl Renderer {
 
     /// Distance along the (unit) ray to the ground, or None for sky.
     #[inline]
-    fn march(&self, world: &World, ray: &Ray, bounds: [f32; 4], t_guess: f32) -> Option<f32> {
+    fn march(
+        &self,
+        world: &World,
+        ray: &Ray,
+        bounds: [f32; 4],
+        t_guess: f32,
+        t_pred: f32,
+    ) -> Option<f32> {
         let hm = &world.heightmap;
         let (ox, oy) = (hm.origin_m[0] as f32, hm.origin_m[1] as f32);
         let o = ray.o;
@@ -292,8 +358,9 @@ impl Renderer {
         let mut t_far = self.max_range_m;
         for k in 0..2 {
             if d[k].abs() > 1e-9 {
-                let t0 = (bounds[k] - o[k]) / d[k];
-                let t1 = (bounds[k + 2] - o[k]) / d[k];
+                let inv = 1.0 / d[k];
+                let t0 = (bounds[k] - o[k]) * inv;
+                let t1 = (bounds[k + 2] - o[k]) * inv;
                 t_far = t_far.min(t0.max(t1));
             }
         }
@@ -311,42 +378,72 @@ impl Renderer {
         } else {
             0.0
         };
+        // Bracket refinement: secant steps, then linear interpolation of the last bracket.
+        let refine = |mut ta: f32, mut ga: f32, mut tb: f32, mut gb: f32| -> f32 {
+            for _ in 0..SECANT_ITERS {
+                let tm = ta + (tb - ta) * ga / (ga - gb);
+                let gm = gap(tm);
+                if gm > 0.0 {
+                    ta = tm;
+                    ga = gm;
+                } else {
+                    tb = tm;
+                    gb = gm;
+                }
+            }
+            let denom = ga - gb;
+            if denom > 1e-9 {
+                ta + (tb - ta) * ga / denom
+            } else {
+                tb
+            }
+        };
         let mut t = t_guess.max(t_min);
         let mut g = gap(t);
-        if g < 0.0 {
-            t = t_min;
+        // The predicted hit is probed independently of the guess (the two lookups overlap): if
+        // it lies under the ground it closes the bracket at once; otherwise the march goes on
+        // from it (a gap of a pixel's spacing is not searched, like the step floor below).
+        let probe = if t_pred > t && t_pred < t_far {
+            Some((t_pred, gap(t_pred)))
+        } else {
+            None
+        };
+        if g >= 0.0 {
+            if let Some((tp, gp)) = probe {
+                if gp <= 0.0 {
+                    return Some(refine(t, g, tp, gp));
+                }
+                t = tp;
+                g = gp;
+            }
+        } else {
+            // The guess is under the ground (columns are not exactly vertical planes): back
+            // off a little, then restart from the camera.
+            t = (0.9 * t).max(t_min);
             g = gap(t);
             if g < 0.0 {
-                return Some(t.max(1e-3));
+                t = t_min;
+                g = gap(t);
+                if g < 0.0 {
+                    return Some(t.max(1e-3));
+                }
             }
         }
+        let inv_rate = if rate > 1e-6 {
+            1.0 / rate
+        } else {
+            f32::INFINITY
+        };
         for _ in 0..MAX_STEPS {
             if t >= t_far {
                 return None;
             }
-            let step = if rate > 1e-6 { g / rate } else { f32::INFINITY };
+            let step = g * inv_rate;
             let step = step.max(0.004 * t + 0.002);
             let t1 = (t + step).min(t_far);
             let g1 = gap(t1);
             if g1 <= 0.0 {
-                let (mut ta, mut ga, mut tb, mut gb) = (t, g, t1, g1);
-                for _ in 0..SECANT_ITERS {
-                    let tm = ta + (tb - ta) * ga / (ga - gb);
-                    let gm = gap(tm);
-                    if gm > 0.0 {
-                        ta = tm;
-                        ga = gm;
-                    } else {
-                        tb = tm;
-                        gb = gm;
-                    }
-                }
-                let denom = ga - gb;
-                return Some(if denom > 1e-9 {
-                    ta + (tb - ta) * ga / denom
-                } else {
-                    tb
-                });
+                return Some(refine(t, g, t1, g1));
             }
             if t1 >= t_far {
                 return None;

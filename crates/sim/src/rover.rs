@@ -88,7 +88,10 @@ impl PathFollower {
         let (a, b) = self.seg(k);
         let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
         let len2 = dx * dx + dy * dy;
-        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2, len2.sqrt())
+        (
+            ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2,
+            len2.sqrt(),
+        )
     }
     /// Advances the segment index and returns the look-ahead point, or None at the path's end.
     fn target(&mut self, p: [f64; 2], lookahead_m: f64) -> Option<[f64; 2]> {
@@ -195,9 +198,7 @@ impl Rover {
         rover.state.slope_deg = slope;
         rover.state.lateral_slope_deg = lat;
         rover.state.class_id = world.class_at(rover.x, rover.y);
-        rover.state.slip_curve_pct = world.terrains[rover.state.class_id]
-            .slip
-            .slip_pct_at(slope);
+        rover.state.slip_curve_pct = world.terrains[rover.state.class_id].slip.slip_pct_at(slope);
         rover
     }
 
@@ -248,11 +249,13 @@ impl Rover {
         let prev_pose = self.state.odom_from_base;
         // Slip at the current pose.
         let class_id = world.class_at(self.x, self.y);
-        let curve = world.terrains[class_id].slip.slip_pct_at(self.state.slope_deg);
+        let curve = world.terrains[class_id]
+            .slip
+            .slip_pct_at(self.state.slope_deg);
         let tau = self.noise.correlation_s;
         let z: f64 = StandardNormal.sample(rng);
-        self.slip_noise_pct += -self.slip_noise_pct * dt_s / tau
-            + self.noise.std_pct * (2.0 * dt_s / tau).sqrt() * z;
+        self.slip_noise_pct +=
+            -self.slip_noise_pct * dt_s / tau + self.noise.std_pct * (2.0 * dt_s / tau).sqrt() * z;
         let u: f64 = rng.gen();
         if self.outlier_left_s <= 0.0 && u < self.noise.outlier_rate_hz * dt_s {
             self.outlier_left_s = self.noise.outlier_duration_s;

@@ -196,7 +196,12 @@ fn ros_pose(iso: &Isometry3<f64>) -> Pose {
     }
 }
 
-fn ros_transform(stamp_ns: u64, parent: &str, child: &str, iso: &Isometry3<f64>) -> TransformStamped {
+fn ros_transform(
+    stamp_ns: u64,
+    parent: &str,
+    child: &str,
+    iso: &Isometry3<f64>,
+) -> TransformStamped {
     TransformStamped {
         header: header(stamp_ns, parent),
         child_frame_id: child.to_string(),
@@ -337,7 +342,11 @@ impl Simulator {
         let dt_ns = 1_000_000_000 / s.physics_rate_hz as u64;
         let n_ticks = (params.duration_s * s.physics_rate_hz as f64).round() as u64;
         if n_ticks == 0 {
-            return Err(invalid("duration_s", params.duration_s, "at least one physics tick"));
+            return Err(invalid(
+                "duration_s",
+                params.duration_s,
+                "at least one physics tick",
+            ));
         }
         let cam = &s.camera;
         let intr = Intrinsics::from_config(cam);
@@ -354,8 +363,7 @@ impl Simulator {
             Translation3::new(m[0], m[1], m[2]),
             UnitQuaternion::from_rotation_matrix(&(r_pitch * r_opt)),
         );
-        let base_from_right =
-            base_from_left * Isometry3::translation(cam.baseline_m, 0.0, 0.0);
+        let base_from_right = base_from_left * Isometry3::translation(cam.baseline_m, 0.0, 0.0);
         let renderer = if cam.enabled {
             Some(Renderer::new(&world, cam))
         } else {
@@ -370,7 +378,7 @@ impl Simulator {
         let st = rover.state().clone();
         let yaw = st.yaw_rad;
         Ok(Self {
-            rng_rover: ChaCha8Rng::seed_from_u64(mix64(seed ^ 0x0000)),
+            rng_rover: ChaCha8Rng::seed_from_u64(mix64(seed)),
             rng_imu,
             rng_wheel: ChaCha8Rng::seed_from_u64(mix64(seed ^ 0x2222)),
             rng_vo,
@@ -487,7 +495,7 @@ impl Simulator {
 
     fn every(&self, rate_hz: u32) -> bool {
         let k = (self.params.sensors.physics_rate_hz / rate_hz.max(1)) as u64;
-        self.tick % k.max(1) == 0
+        self.tick.is_multiple_of(k.max(1))
     }
 
     fn run_tick(&mut self) {
@@ -495,7 +503,8 @@ impl Simulator {
         let dt_s = self.dt_ns as f64 * 1e-9;
         let stamp = s.start_stamp_ns + self.tick * self.dt_ns;
         if self.tick > 0 {
-            self.rover.step(&self.world, dt_s, stamp, &mut self.rng_rover);
+            self.rover
+                .step(&self.world, dt_s, stamp, &mut self.rng_rover);
         }
         let st = self.rover.state().clone();
         if self.every(s.clock_rate_hz) {
@@ -557,7 +566,12 @@ impl Simulator {
                 },
                 data: values.iter().map(|v| *v as f32).collect(),
             };
-            self.push(topics::TRUTH_SLIP, stamp, false, Payload::Float32MultiArray(msg));
+            self.push(
+                topics::TRUTH_SLIP,
+                stamp,
+                false,
+                Payload::Float32MultiArray(msg),
+            );
         }
         if s.camera.enabled && self.every(s.camera.rate_hz) {
             self.emit_stereo(&st, &s, stamp);
@@ -568,8 +582,18 @@ impl Simulator {
     fn emit_static(&mut self, stamp: u64) {
         let tf = TFMessage {
             transforms: vec![
-                ros_transform(stamp, topics::BASE_FRAME, topics::LEFT_OPTICAL_FRAME, &self.base_from_left),
-                ros_transform(stamp, topics::BASE_FRAME, topics::RIGHT_OPTICAL_FRAME, &self.base_from_right),
+                ros_transform(
+                    stamp,
+                    topics::BASE_FRAME,
+                    topics::LEFT_OPTICAL_FRAME,
+                    &self.base_from_left,
+                ),
+                ros_transform(
+                    stamp,
+                    topics::BASE_FRAME,
+                    topics::RIGHT_OPTICAL_FRAME,
+                    &self.base_from_right,
+                ),
             ],
         };
         self.push(topics::TF_STATIC, stamp, true, Payload::Tf(tf));
@@ -591,7 +615,12 @@ impl Simulator {
                 })
                 .collect(),
         };
-        self.push(topics::TRUTH_CURVES, stamp, true, Payload::TerrainCurves(curves));
+        self.push(
+            topics::TRUTH_CURVES,
+            stamp,
+            true,
+            Payload::TerrainCurves(curves),
+        );
         let grid = self.truth_grid_msg(stamp);
         self.push(topics::TRUTH_GRID, stamp, true, Payload::GridMap(grid));
     }
@@ -746,7 +775,8 @@ impl Simulator {
         let rng = &mut self.rng_imu;
         self.imu_yaw_err += gauss(rng) * c.yaw_drift_deg_per_sqrt_s.to_radians() * period_s.sqrt();
         let tilt = c.tilt_noise_deg.to_radians();
-        let noise_rot = UnitQuaternion::from_euler_angles(gauss(rng) * tilt, gauss(rng) * tilt, 0.0);
+        let noise_rot =
+            UnitQuaternion::from_euler_angles(gauss(rng) * tilt, gauss(rng) * tilt, 0.0);
         let q = UnitQuaternion::from_euler_angles(0.0, 0.0, self.imu_yaw_err)
             * st.odom_from_base.rotation
             * noise_rot;
@@ -755,8 +785,9 @@ impl Simulator {
         let acc = st.odom_from_base.rotation.inverse() * specific
             + self.accel_bias
             + gauss3(rng, c.accel_noise_mps2);
-        let yaw_sd = (c.yaw_drift_deg_per_sqrt_s.to_radians() * (self.tick as f64 / s.physics_rate_hz as f64).sqrt())
-            .max(tilt);
+        let yaw_sd = (c.yaw_drift_deg_per_sqrt_s.to_radians()
+            * (self.tick as f64 / s.physics_rate_hz as f64).sqrt())
+        .max(tilt);
         Imu {
             header: header(st.stamp_ns, topics::BASE_FRAME),
             orientation: ros_quat(&q),
@@ -781,7 +812,11 @@ impl Simulator {
             (x, y, yaw)
         } else {
             let mid = yaw + 0.5 * w * period_s;
-            (x + v * mid.cos() * period_s, y + v * mid.sin() * period_s, yaw + w * period_s)
+            (
+                x + v * mid.cos() * period_s,
+                y + v * mid.sin() * period_s,
+                yaw + w * period_s,
+            )
         };
         self.wheel_pose = (x, y, yaw);
         let pose = Isometry3::from_parts(
@@ -801,7 +836,12 @@ impl Simulator {
         )
     }
 
-    fn visual_odom(&mut self, st: &RoverState, s: &SensorsConfig, period_s: f64) -> (Odometry, TFMessage) {
+    fn visual_odom(
+        &mut self,
+        st: &RoverState,
+        s: &SensorsConfig,
+        period_s: f64,
+    ) -> (Odometry, TFMessage) {
         let c = &s.vo;
         let rel_true = self.vo_prev_true.inverse() * st.odom_from_base;
         self.vo_prev_true = st.odom_from_base;
@@ -810,7 +850,8 @@ impl Simulator {
         let rng = &mut self.rng_vo;
         let sd = c.translation_noise_frac * dist + c.translation_noise_m;
         let t_noisy = t * self.vo_scale + gauss3(rng, sd);
-        let rot_noise = UnitQuaternion::from_scaled_axis(gauss3(rng, c.rotation_noise_deg.to_radians()));
+        let rot_noise =
+            UnitQuaternion::from_scaled_axis(gauss3(rng, c.rotation_noise_deg.to_radians()));
         let rel = Isometry3::from_parts(Translation3::from(t_noisy), rel_true.rotation * rot_noise);
         let (lin, ang) = if self.tick == 0 {
             (Vector3::zeros(), Vector3::zeros())
@@ -828,11 +869,23 @@ impl Simulator {
             &self.vo_pose,
             &lin,
             &ang,
-            [(0.01 * d).powi(2) + 1e-6, (0.01 * d).powi(2) + 1e-6, (0.01 * d).powi(2) + 1e-6, 1e-4, 1e-4, 1e-4 * d],
+            [
+                (0.01 * d).powi(2) + 1e-6,
+                (0.01 * d).powi(2) + 1e-6,
+                (0.01 * d).powi(2) + 1e-6,
+                1e-4,
+                1e-4,
+                1e-4 * d,
+            ],
             [sv, sv, sv, sr, sr, sr],
         );
         let tf = TFMessage {
-            transforms: vec![ros_transform(st.stamp_ns, topics::ODOM_FRAME, topics::BASE_FRAME, &self.vo_pose)],
+            transforms: vec![ros_transform(
+                st.stamp_ns,
+                topics::ODOM_FRAME,
+                topics::BASE_FRAME,
+                &self.vo_pose,
+            )],
         };
         (odo, tf)
     }
@@ -845,15 +898,61 @@ impl Simulator {
         let left_pose = st.odom_from_base * self.base_from_left;
         let right_pose = st.odom_from_base * self.base_from_right;
         let key = mix64(self.image_seed ^ self.frame.wrapping_mul(0x2545_F491_4F6C_DD1D));
-        let left = renderer.render(&self.world, &self.intr, &left_pose, cam.encoding, key, false);
-        let right = renderer.render(&self.world, &self.intr, &right_pose, cam.encoding, mix64(key ^ 0x77), false);
+        let left = renderer.render(
+            &self.world,
+            &self.intr,
+            &left_pose,
+            cam.encoding,
+            key,
+            false,
+        );
+        let right = renderer.render(
+            &self.world,
+            &self.intr,
+            &right_pose,
+            cam.encoding,
+            mix64(key ^ 0x77),
+            false,
+        );
         self.frame += 1;
         let info_l = camera_info(stamp, topics::LEFT_OPTICAL_FRAME, &self.intr, 0.0);
-        let info_r = camera_info(stamp, topics::RIGHT_OPTICAL_FRAME, &self.intr, cam.baseline_m);
+        let info_r = camera_info(
+            stamp,
+            topics::RIGHT_OPTICAL_FRAME,
+            &self.intr,
+            cam.baseline_m,
+        );
         self.push(topics::LEFT_INFO, stamp, false, Payload::CameraInfo(info_l));
-        self.push(topics::LEFT_IMAGE, stamp, false, Payload::Image(image_msg(stamp, topics::LEFT_OPTICAL_FRAME, left.data, &self.intr, cam.encoding)));
-        self.push(topics::RIGHT_INFO, stamp, false, Payload::CameraInfo(info_r));
-        self.push(topics::RIGHT_IMAGE, stamp, false, Payload::Image(image_msg(stamp, topics::RIGHT_OPTICAL_FRAME, right.data, &self.intr, cam.encoding)));
+        self.push(
+            topics::LEFT_IMAGE,
+            stamp,
+            false,
+            Payload::Image(image_msg(
+                stamp,
+                topics::LEFT_OPTICAL_FRAME,
+                left.data,
+                &self.intr,
+                cam.encoding,
+            )),
+        );
+        self.push(
+            topics::RIGHT_INFO,
+            stamp,
+            false,
+            Payload::CameraInfo(info_r),
+        );
+        self.push(
+            topics::RIGHT_IMAGE,
+            stamp,
+            false,
+            Payload::Image(image_msg(
+                stamp,
+                topics::RIGHT_OPTICAL_FRAME,
+                right.data,
+                &self.intr,
+                cam.encoding,
+            )),
+        );
     }
 }
 
@@ -876,7 +975,7 @@ fn chan<T: RosMessage>(topic: &'static str, latched: bool, rate_hz: f64) -> Chan
     }
 }
 
-/// CameraInfo of a rectified camera; `baseline_m` > 0 for the right camera (P[3] = -fx * B).
+/// CameraInfo of a rectified camera; `baseline_m` > 0 for the right camera (`P[3]` = -fx * B).
 pub fn camera_info(stamp_ns: u64, frame: &str, intr: &Intrinsics, baseline_m: f64) -> CameraInfo {
     let (fx, fy, cx, cy) = (intr.fx_px, intr.fy_px, intr.cx_px, intr.cy_px);
     CameraInfo {
@@ -887,7 +986,20 @@ pub fn camera_info(stamp_ns: u64, frame: &str, intr: &Intrinsics, baseline_m: f6
         d: vec![0.0; 5],
         k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
         r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [fx, 0.0, cx, -fx * baseline_m, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        p: [
+            fx,
+            0.0,
+            cx,
+            -fx * baseline_m,
+            0.0,
+            fy,
+            cy,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+            0.0,
+        ],
         binning_x: 0,
         binning_y: 0,
         roi: Default::default(),

@@ -80,7 +80,11 @@ impl Heightmap {
         let nx = (size_m[0] / res).round() as usize + 1;
         let ny = (size_m[1] / res).round() as usize + 1;
         if nx < 2 || ny < 2 {
-            return Err(invalid("heightmap.resolution_m", res, "smaller than the world size"));
+            return Err(invalid(
+                "heightmap.resolution_m",
+                res,
+                "smaller than the world size",
+            ));
         }
         let relief = cfg.dem.as_ref().map(|d| d.relief_m).unwrap_or(0.0);
         let dem_norm = match dem {
@@ -95,7 +99,11 @@ impl Heightmap {
                 let lo = v.iter().cloned().fold(f64::INFINITY, f64::min);
                 let hi = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
                 let span = if hi > lo { hi - lo } else { 1.0 };
-                Some((w, h, v.into_iter().map(|z| (z - lo) / span).collect::<Vec<_>>()))
+                Some((
+                    w,
+                    h,
+                    v.into_iter().map(|z| (z - lo) / span).collect::<Vec<_>>(),
+                ))
             }
             None => None,
         };
@@ -191,8 +199,12 @@ impl Heightmap {
 
     /// Height (m) at a point (bilinear; clamped to the edge outside the grid).
     pub fn height_m(&self, x_m: f64, y_m: f64) -> f64 {
-        self.height_f32(x_m as f32, y_m as f32, self.origin_m[0] as f32, self.origin_m[1] as f32)
-            as f64
+        self.height_f32(
+            x_m as f32,
+            y_m as f32,
+            self.origin_m[0] as f32,
+            self.origin_m[1] as f32,
+        ) as f64
     }
 
     /// Fast f32 height lookup used by the renderer.

@@ -12,6 +12,20 @@ struct Level {
     h: usize,
     rgb: Vec<[f32; 3]>,
     grey: Vec<f32>,
+    /// 1 / (2 w) and 1 / (2 h): the mirrored-repeat periods' inverses.
+    inv_period: [f32; 2],
+}
+
+impl Level {
+    fn new(w: usize, h: usize, rgb: Vec<[f32; 3]>) -> Self {
+        Self {
+            w,
+            h,
+            grey: grey_of(&rgb),
+            rgb,
+            inv_period: [1.0 / (2 * w) as f32, 1.0 / (2 * h) as f32],
+        }
+    }
 }
 
 /// A tiled ground texture.
@@ -31,7 +45,10 @@ impl Texture {
             return Err(SimError::LoadData {
                 what: "texture".into(),
                 path: Default::default(),
-                message: format!("image {w}x{h} with {} bytes is not a usable RGB8 image", data.len()),
+                message: format!(
+                    "image {w}x{h} with {} bytes is not a usable RGB8 image",
+                    data.len()
+                ),
             });
         }
         let g = gain as f32;
@@ -54,12 +71,7 @@ impl Texture {
         for m in &mut mean {
             *m /= rgb.len() as f32;
         }
-        let mut levels = vec![Level {
-            w,
-            h,
-            grey: grey_of(&rgb),
-            rgb,
-        }];
+        let mut levels = vec![Level::new(w, h, rgb)];
         while let Some(last) = levels.last() {
             if last.w < 4 || last.h < 4 {
                 break;
@@ -78,12 +90,7 @@ impl Texture {
                     out.push(acc);
                 }
             }
-            levels.push(Level {
-                w: nw,
-                h: nh,
-                grey: grey_of(&out),
-                rgb: out,
-            });
+            levels.push(Level::new(nw, nh, out));
         }
         Ok(Self {
             levels,
@@ -148,11 +155,16 @@ impl Texture {
         // Level coordinates; level texel k covers level-0 texels [k/scale, (k+1)/scale).
         let u = x_m * self.texels_per_m * scale - 0.5;
         let v = -y_m * self.texels_per_m * scale - 0.5;
-        let (iu0, iu1, tu) = mirror_pair(u, l.w);
-        let (iv0, iv1, tv) = mirror_pair(v, l.h);
+        let (iu0, iu1, tu) = mirror_pair(u, l.w, l.inv_period[0]);
+        let (iv0, iv1, tv) = mirror_pair(v, l.h, l.inv_period[1]);
         (
             l,
-            [iv0 * l.w + iu0, iv0 * l.w + iu1, iv1 * l.w + iu0, iv1 * l.w + iu1],
+            [
+                iv0 * l.w + iu0,
+                iv0 * l.w + iu1,
+                iv1 * l.w + iu0,
+                iv1 * l.w + iu1,
+            ],
             tu,
             tv,
         )
@@ -203,10 +215,10 @@ fn fast_floor(x: f32) -> f32 {
 /// Mirrored-repeat texel pair (floor(u), floor(u)+1) in 0..n and the fraction, without
 /// integer division.
 #[inline]
-fn mirror_pair(u: f32, n: usize) -> (usize, usize, f32) {
-    let nf = n as f32;
-    let period = 2.0 * nf;
-    let m = u - fast_floor(u / period) * period; // [0, 2n)
+fn mirror_pair(u: f32, n: usize, inv_period: f32) -> (usize, usize, f32) {
+    let period = (2 * n) as f32;
+    let m = u - fast_floor(u * inv_period) * period; // about [0, 2n); clamped below
+    let m = m.max(0.0);
     let f = fast_floor(m);
     let t = m - f;
     let mut i0 = f as usize;
@@ -237,7 +249,7 @@ mod tests {
     fn mirror_pair_matches_integer_mirror() {
         for k in -40..40 {
             let u = k as f32 * 0.37 + 0.1;
-            let (a, b, t) = mirror_pair(u, 5);
+            let (a, b, t) = mirror_pair(u, 5, 0.1);
             let f = u.floor() as i64;
             assert_eq!((a, b), (mirror(f, 5), mirror(f + 1, 5)), "u={u}");
             assert!((t - (u - u.floor())).abs() < 1e-4);

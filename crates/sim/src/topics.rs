@@ -6,7 +6,7 @@ pub const LEFT_IMAGE: &str = "/stereo/left/image_rect";
 pub const RIGHT_IMAGE: &str = "/stereo/right/image_rect";
 /// Left camera info (sensor_msgs/CameraInfo).
 pub const LEFT_INFO: &str = "/stereo/left/camera_info";
-/// Right camera info (sensor_msgs/CameraInfo, P[3] = -fx * baseline).
+/// Right camera info (sensor_msgs/CameraInfo, `P[3]` = -fx * baseline).
 pub const RIGHT_INFO: &str = "/stereo/right/camera_info";
 /// IMU (sensor_msgs/Imu).
 pub const IMU: &str = "/imu/data";

@@ -53,7 +53,9 @@ fn load_dem(path: &Path, crop_px: Option<[u32; 4]>) -> Result<(usize, usize, Vec
     if !path.exists() {
         return Err(err("file not found".into()));
     }
-    let img = image::open(path).map_err(|e| err(e.to_string()))?.to_luma16();
+    let img = image::open(path)
+        .map_err(|e| err(e.to_string()))?
+        .to_luma16();
     let (x, y, w, h) = match crop_px {
         Some([x, y, w, h]) => {
             if w < 2 || h < 2 || x + w > img.width() || y + h > img.height() {

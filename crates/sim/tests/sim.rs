@@ -1,4 +1,5 @@
 //! Integration tests of the simulator: determinism, slip physics, stereo geometry, bad worlds.
+#![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -43,8 +44,8 @@ fn same_seed_gives_byte_identical_bags_and_other_seed_differs() {
         let mut sim = Simulator::new(world.clone(), params, seed).unwrap();
         // Same folder name: the bag's file name is part of its metadata.
         let out = dir.path().join(format!("run{k}")).join("bag");
-        let summary = slipmap_sim::bag::write_bag(&mut sim, &out, Default::default(), |_, _| {})
-            .unwrap();
+        let summary =
+            slipmap_sim::bag::write_bag(&mut sim, &out, Default::default(), |_, _| {}).unwrap();
         assert_eq!(summary.stereo_frames, 15);
         bytes.push(std::fs::read(&summary.mcap_path).unwrap());
     }
@@ -71,7 +72,10 @@ fn topics_come_in_stamp_order_at_their_rates() {
         *counts.entry(m.topic).or_default() += 1;
         if let Payload::CameraInfo(ci) = &m.payload {
             if m.topic == "/stereo/right/camera_info" {
-                assert!((ci.p[3] + ci.p[0] * 0.12).abs() < 1e-9, "right P[3] = -fx B");
+                assert!(
+                    (ci.p[3] + ci.p[0] * 0.12).abs() < 1e-9,
+                    "right P[3] = -fx B"
+                );
             }
         }
     }
@@ -137,7 +141,9 @@ fn measured_slip_follows_the_terrain_curve_at_the_true_slope() {
         let slope = t[2] as f64;
         let class = t[4] as usize;
         let curve = world.terrains[class].slip.slip_pct_at(slope);
-        let e = bins.entry((class, (slope / 2.0).floor() as i64)).or_default();
+        let e = bins
+            .entry((class, (slope / 2.0).floor() as i64))
+            .or_default();
         e.0 += slip;
         e.1 += curve;
         e.2 += 1;
@@ -146,7 +152,10 @@ fn measured_slip_follows_the_terrain_curve_at_the_true_slope() {
     }
     assert!(n > 150, "{n} paired samples");
     let rms_vs_truth = (sq_err_truth / n as f64).sqrt();
-    assert!(rms_vs_truth < 4.0, "measured vs true slip RMS {rms_vs_truth}");
+    assert!(
+        rms_vs_truth < 4.0,
+        "measured vs true slip RMS {rms_vs_truth}"
+    );
     let mut checked = 0;
     let mut max_sand_slip: f64 = 0.0;
     for ((class, bin), (s, c, k)) in &bins {
@@ -164,7 +173,10 @@ fn measured_slip_follows_the_terrain_curve_at_the_true_slope() {
         checked += 1;
     }
     assert!(checked >= 4, "only {checked} populated bins");
-    assert!(max_sand_slip > 30.0, "sand climb must slip a lot: {max_sand_slip}");
+    assert!(
+        max_sand_slip > 30.0,
+        "sand climb must slip a lot: {max_sand_slip}"
+    );
 }
 
 fn flat_world(texture: Texture) -> World {
@@ -198,7 +210,9 @@ fn random_texture() -> Texture {
     let mut data = vec![0u8; w * h * 3];
     let mut s = 12345u64;
     for p in data.chunks_exact_mut(3) {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         let v = (s >> 56) as u8;
         p.copy_from_slice(&[v, v, v]);
     }
@@ -253,7 +267,11 @@ fn flat_plane_stereo_has_the_expected_depth_and_disparity() {
         }
     }
     assert_eq!(best.1, 6, "disparity (px) at the image centre");
-    assert!(best.0 < 9 * 9 * 3, "matching block must agree, SAD {}", best.0);
+    assert!(
+        best.0 < 9 * 9 * 3,
+        "matching block must agree, SAD {}",
+        best.0
+    );
 }
 
 /// The default camera on the rover: the centre pixel of the (pitched) left camera sees flat
@@ -292,7 +310,10 @@ fn unknown_yaml_field_is_a_clear_error() {
         .unwrap_err();
     let text = err.to_string();
     assert!(matches!(err, SimError::ParseWorld { .. }));
-    assert!(text.contains("bogus_field") && text.contains("bad.yaml"), "{text}");
+    assert!(
+        text.contains("bogus_field") && text.contains("bad.yaml"),
+        "{text}"
+    );
     let err = WorldConfig::from_yaml_str(
         "terrains:\n  - name: a\n    texture: {path: a.png, tile_mm: 1}\n    slip: {model: logistic, max_pct: 1, center_deg: 1, scale_deg: 1}\n",
         path,
@@ -308,29 +329,43 @@ fn missing_texture_and_bad_values_are_clear_errors() {
     let err = World::from_config(cfg.clone(), Path::new("/tmp")).unwrap_err();
     let text = err.to_string();
     assert!(matches!(err, SimError::LoadData { .. }), "{text}");
-    assert!(text.contains("/tmp/no/such/photo.png") && text.contains("not found"), "{text}");
+    assert!(
+        text.contains("/tmp/no/such/photo.png") && text.contains("not found"),
+        "{text}"
+    );
 
     let mut bad = cfg.clone();
     bad.sensors.imu.rate_hz = 30;
-    let err = World::from_config(bad, Path::new("/tmp")).unwrap_err().to_string();
-    assert!(err.contains("sensors.imu.rate_hz") && err.contains("divisor"), "{err}");
+    let err = World::from_config(bad, Path::new("/tmp"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("sensors.imu.rate_hz") && err.contains("divisor"),
+        "{err}"
+    );
 
     let mut bad = cfg.clone();
-    bad.class_map.patches.push(slipmap_sim::config::PatchConfig {
-        terrain: "lava".into(),
-        circle: Some(slipmap_sim::config::CircleConfig {
-            center_m: [0.0, 0.0],
-            radius_m: 1.0,
-        }),
-        rect: None,
-        polygon_m: None,
-    });
-    let err = World::from_config(bad, Path::new("/tmp")).unwrap_err().to_string();
+    bad.class_map
+        .patches
+        .push(slipmap_sim::config::PatchConfig {
+            terrain: "lava".into(),
+            circle: Some(slipmap_sim::config::CircleConfig {
+                center_m: [0.0, 0.0],
+                radius_m: 1.0,
+            }),
+            rect: None,
+            polygon_m: None,
+        });
+    let err = World::from_config(bad, Path::new("/tmp"))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("lava") && err.contains("soil"), "{err}");
 
     let mut bad = cfg;
     bad.rover.waypoints_m = vec![[0.0, 0.0]];
-    let err = World::from_config(bad, Path::new("/tmp")).unwrap_err().to_string();
+    let err = World::from_config(bad, Path::new("/tmp"))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("rover.waypoints_m"), "{err}");
 }
 
@@ -351,13 +386,19 @@ fn park_world_loads_and_its_truth_grid_matches_the_heightmap() {
     assert_eq!(g.nx, 90);
     // Every terrain appears in the class layer.
     for c in 0..4u8 {
-        assert!(g.class_id.iter().any(|k| *k == c), "class {c} missing");
+        assert!(g.class_id.contains(&c), "class {c} missing");
     }
     // Gravel climb face (heading -x near (16.5, 20)): steep, about 15-22 deg.
     let i = ((16.6 / 0.4) as i32 - g.ix0) as usize;
     let j = ((20.1 / 0.4) as i32 - g.iy0) as usize;
     let s = g.slope_deg[j * g.nx + i];
     assert!((14.0..24.0).contains(&s), "slope {s}");
-    assert!(g.dzdx[j * g.nx + i] < -0.25, "uphill towards -x means dz/dx < 0");
-    assert_eq!(world.terrains[g.class_id[j * g.nx + i] as usize].name, "gravel");
+    assert!(
+        g.dzdx[j * g.nx + i] < -0.25,
+        "uphill towards -x means dz/dx < 0"
+    );
+    assert_eq!(
+        world.terrains[g.class_id[j * g.nx + i] as usize].name,
+        "gravel"
+    );
 }

@@ -2,7 +2,7 @@
 //! 2000 x 90-D Swiss-roll points (full and landmark) and out-of-sample embedding of 500 points.
 //! The anchor comparison against scikit-learn runs in `slipmap bench vision`.
 
-#![allow(missing_docs)]
+#![allow(missing_docs, clippy::unwrap_used)]
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use rand::{Rng, SeedableRng};
@@ -21,7 +21,9 @@ fn swiss_90d(n: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut q = ChaCha8Rng::seed_from_u64(11);
     // fixed random 90x3 map (columns orthonormalised)
-    let mut cols: Vec<Vec<f64>> = (0..3).map(|_| (0..90).map(|_| q.gen_range(-1.0..1.0)).collect()).collect();
+    let mut cols: Vec<Vec<f64>> = (0..3)
+        .map(|_| (0..90).map(|_| q.gen_range(-1.0..1.0)).collect())
+        .collect();
     for i in 0..3 {
         for j in 0..i {
             let d: f64 = cols[i].iter().zip(&cols[j]).map(|(a, b)| a * b).sum();
@@ -37,7 +39,10 @@ fn swiss_90d(n: usize, seed: u64) -> Vec<Vec<f64>> {
             let h = 21.0 * rng.gen::<f64>();
             let p = [t * t.cos(), h, t * t.sin()];
             (0..90)
-                .map(|r| (0..3).map(|c| cols[c][r] * p[c]).sum::<f64>() + 0.01 * (rng.gen::<f64>() - 0.5) * 3.46)
+                .map(|r| {
+                    (0..3).map(|c| cols[c][r] * p[c]).sum::<f64>()
+                        + 0.01 * (rng.gen::<f64>() - 0.5) * 3.46
+                })
                 .collect()
         })
         .collect()
@@ -47,15 +52,25 @@ fn bench(c: &mut Criterion) {
     let imgs: Vec<image::RgbImage> = (0..20).map(patch).collect();
     let patches: Vec<PatchRef> = imgs.iter().map(Into::into).collect();
     let dict = TextonDictionary::fit(&TextonParams::default(), &patches).unwrap();
-    c.bench_function("texton_descriptor_120x80", |b| b.iter(|| dict.histogram(patches[3]).unwrap()));
+    c.bench_function("texton_descriptor_120x80", |b| {
+        b.iter(|| dict.histogram(patches[3]).unwrap())
+    });
 
     let train = swiss_90d(2000, 13);
     let new = swiss_90d(500, 14);
     let mut g = c.benchmark_group("isomap_2000x90");
     g.sample_size(10);
-    for (name, lm) in [("full", Landmarks::All), ("landmark300", Landmarks::Count(300))] {
-        let p = IsomapParams { landmarks: lm, ..Default::default() };
-        g.bench_with_input(BenchmarkId::new("fit", name), &p, |b, p| b.iter(|| p.fit(&train).unwrap()));
+    for (name, lm) in [
+        ("full", Landmarks::All),
+        ("landmark300", Landmarks::Count(300)),
+    ] {
+        let p = IsomapParams {
+            landmarks: lm,
+            ..Default::default()
+        };
+        g.bench_with_input(BenchmarkId::new("fit", name), &p, |b, p| {
+            b.iter(|| p.fit(&train).unwrap())
+        });
         let iso = p.fit(&train).unwrap();
         g.bench_with_input(BenchmarkId::new("transform500", name), &iso, |b, iso| {
             b.iter(|| iso.transform_batch(&new).unwrap())

@@ -72,7 +72,9 @@ pub enum VisionError {
         wanted: usize,
     },
     /// The iterative eigen solver did not converge.
-    #[error("Isomap eigen solver did not converge in {iters} iterations (residual {residual:.3e})")]
+    #[error(
+        "Isomap eigen solver did not converge in {iters} iterations (residual {residual:.3e})"
+    )]
     NoConvergence {
         /// Iterations run.
         iters: usize,

@@ -47,6 +47,13 @@ pub struct FeaturizerParams {
     pub isomap: IsomapParams,
     /// Map histograms h to sqrt(h) before Isomap (Hellinger distance; texton only).
     pub hellinger: bool,
+    /// Grow the k-NN graph with the training set: k = max(`isomap.n_neighbors`,
+    /// round(2 sqrt(N))) for N training patches (texton only), so photo-sized clumps of crops
+    /// do not fragment the graph and geodesics follow terrain appearance, not photos.
+    pub adaptive_neighbors: bool,
+    /// Standardise each embedding axis to zero mean, unit variance over the training set
+    /// (texton only; applied identically out of sample).
+    pub standardize: bool,
 }
 
 impl Default for FeaturizerParams {
@@ -54,13 +61,17 @@ impl Default for FeaturizerParams {
         FeaturizerParams {
             kind: FeatureKind::Texton,
             texton: TextonParams::default(),
-            // 15 neighbours: patches cropped from one photo form tight clumps of ~10, so
-            // k = 10 leaves the graph in many photo-sized components on 450-patch training sets
+            // at least 15 neighbours (grown to 2 sqrt(N) by `adaptive_neighbors`): patches cropped
+            // from one photo form tight clumps of ~10, so a small k leaves the graph in many
+            // photo-sized components joined by single bridges, and geodesics then follow photos,
+            // not terrain
             isomap: IsomapParams {
                 n_neighbors: 15,
                 ..IsomapParams::default()
             },
             hellinger: true,
+            adaptive_neighbors: true,
+            standardize: true,
         }
     }
 }
@@ -144,7 +155,17 @@ impl Featurizer {
                     .par_iter()
                     .map(|p| dict.histogram(*p).map(|h| hist_map(params.hellinger, h)))
                     .collect::<Result<Vec<_>>>()?;
-                let iso = params.isomap.fit(&hists)?;
+                let mut iso_params = params.isomap.clone();
+                if params.adaptive_neighbors {
+                    let k_n = (2.0 * (hists.len() as f64).sqrt()).round() as usize;
+                    // never so many that Isomap has fewer points than neighbours
+                    let cap = hists.len().saturating_sub(1).max(1);
+                    iso_params.n_neighbors = iso_params.n_neighbors.max(k_n).min(cap);
+                }
+                let mut iso = iso_params.fit(&hists)?;
+                if params.standardize {
+                    iso.standardize_output();
+                }
                 Ok(Featurizer {
                     params: params.clone(),
                     dictionary: Some(dict),
@@ -165,7 +186,10 @@ impl Featurizer {
     /// Features of the training patches as fitted (Isomap's own embedding for texton; empty for
     /// rg, whose features need no fit: call [`Featurizer::transform`]).
     pub fn train_features(&self) -> Vec<Vec<f64>> {
-        self.isomap.as_ref().map(Isomap::embedding).unwrap_or_default()
+        self.isomap
+            .as_ref()
+            .map(Isomap::embedding)
+            .unwrap_or_default()
     }
 
     /// Texton histogram (before Isomap) of a patch; an error for `rg` featurizers.
@@ -225,11 +249,49 @@ mod tests {
             .unwrap_err();
         assert!(e.to_string().contains("rg needs colour"));
         let c = RgbImage::from_pixel(8, 8, Rgb([100, 50, 50]));
-        let f = FeaturizerParams::new(FeatureKind::Rg).fit(&[(&c).into()]).unwrap();
+        let f = FeaturizerParams::new(FeatureKind::Rg)
+            .fit(&[(&c).into()])
+            .unwrap();
         assert_eq!(f.transform((&c).into()).unwrap(), vec![0.5, 0.25]);
         assert!(f.transform((&g).into()).is_err());
         assert!("lbp".parse::<FeatureKind>().is_err());
-        assert_eq!("texton".parse::<FeatureKind>().unwrap(), FeatureKind::Texton);
+        assert_eq!(
+            "texton".parse::<FeatureKind>().unwrap(),
+            FeatureKind::Texton
+        );
+    }
+
+    #[test]
+    fn neighbours_grow_with_sqrt_n_and_output_is_standardised() {
+        let imgs: Vec<RgbImage> = (0..400u32)
+            .map(|k| {
+                RgbImage::from_fn(16, 16, |x, y| {
+                    let on = (x / (1 + k % 4) + y * (k % 3)) % 2 == 0;
+                    Rgb([if on { 190 } else { 50 }, 70 + (k % 7) as u8 * 15, 60])
+                })
+            })
+            .collect();
+        let tp: Vec<PatchRef> = imgs.iter().map(Into::into).collect();
+        let mut params = FeaturizerParams::new(FeatureKind::Texton);
+        params.texton.n_textons = 8;
+        let f = params.fit(&tp).unwrap();
+        // 15 configured, 2 sqrt(400) = 40 used, and kept for out-of-sample embedding
+        assert_eq!(f.isomap.as_ref().unwrap().params.n_neighbors, 40);
+        let emb = f.train_features();
+        for c in 0..f.dim() {
+            let m = emb.iter().map(|e| e[c]).sum::<f64>() / 400.0;
+            let v = emb.iter().map(|e| (e[c] - m).powi(2)).sum::<f64>() / 400.0;
+            assert!(
+                m.abs() < 1e-9 && (v - 1.0).abs() < 1e-9,
+                "axis {c}: {m} {v}"
+            );
+        }
+        params.adaptive_neighbors = false;
+        params.standardize = false;
+        let g = params.fit(&tp).unwrap();
+        assert_eq!(g.isomap.as_ref().unwrap().params.n_neighbors, 15);
+        let v0 = g.train_features().iter().map(|e| e[0] * e[0]).sum::<f64>() / 400.0;
+        assert!((v0 - 1.0).abs() > 1e-3, "raw MDS axis variance {v0}");
     }
 
     #[test]
@@ -242,7 +304,11 @@ mod tests {
                 } else {
                     ((x + k) / 6) % 2
                 };
-                let base = if kind == 0 { [150, 120, 90] } else { [90, 100, 120] };
+                let base = if kind == 0 {
+                    [150, 120, 90]
+                } else {
+                    [90, 100, 120]
+                };
                 let s = if v == 0 { 40 } else { 0 };
                 Rgb([base[0] + s, base[1] + s, base[2] + s])
             })
@@ -256,8 +322,15 @@ mod tests {
         let f = params.fit(&tp).unwrap();
         let emb = f.train_features();
         let mean = |kind: u32| -> Vec<f64> {
-            let sel: Vec<&Vec<f64>> = emb.iter().enumerate().filter(|(i, _)| *i as u32 % 2 == kind).map(|(_, e)| e).collect();
-            (0..2).map(|c| sel.iter().map(|e| e[c]).sum::<f64>() / sel.len() as f64).collect()
+            let sel: Vec<&Vec<f64>> = emb
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i as u32 % 2 == kind)
+                .map(|(_, e)| e)
+                .collect();
+            (0..2)
+                .map(|c| sel.iter().map(|e| e[c]).sum::<f64>() / sel.len() as f64)
+                .collect()
         };
         let (m0, m1) = (mean(0), mean(1));
         let d = |a: &[f64], b: &[f64]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();

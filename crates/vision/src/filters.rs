@@ -1,5 +1,5 @@
 //! Rotation-invariant filter bank in the spirit of MR8 (Varma and Zisserman, the paper's
-//! reference [24]), built from steerable isotropic Gaussian-derivative filters.
+//! reference \[24\]), built from steerable isotropic Gaussian-derivative filters.
 //!
 //! At each scale sigma (px) the bank steers a first-derivative ("edge") and a second-derivative
 //! ("bar") filter to `n_orientations` orientations in [0, pi) and keeps the maximum response over
@@ -223,7 +223,12 @@ impl FilterBank {
     }
 
     /// Steered edge and bar responses of `plane` at scale index `scale`, on the stride grid.
-    pub fn oriented(&self, plane: &Plane, scale: usize, stride: usize) -> Result<OrientedResponses> {
+    pub fn oriented(
+        &self,
+        plane: &Plane,
+        scale: usize,
+        stride: usize,
+    ) -> Result<OrientedResponses> {
         self.check()?;
         let sigma = *self.scales_px.get(scale).ok_or(VisionError::InvalidParam {
             field: "scale",
@@ -354,8 +359,8 @@ mod tests {
         for iy in 0..r.ny {
             for ix in 0..r.nx {
                 let v = r.at(ix, iy);
-                for f in 0..2 * ns {
-                    assert!(v[f].abs() < 1e-5, "response {f} = {}", v[f]);
+                for (f, x) in v.iter().take(2 * ns).enumerate() {
+                    assert!(x.abs() < 1e-5, "response {f} = {x}");
                 }
                 assert!(v[2 * ns + 1].abs() < 1e-5, "LoG = {}", v[2 * ns + 1]);
                 assert!((v[2 * ns] - 0.7).abs() < 1e-5, "Gaussian = {}", v[2 * ns]);
@@ -429,7 +434,13 @@ mod tests {
             scales_px: vec![],
             n_orientations: 6,
         };
-        assert!(matches!(b.check(), Err(VisionError::InvalidParam { field: "scales_px", .. })));
+        assert!(matches!(
+            b.check(),
+            Err(VisionError::InvalidParam {
+                field: "scales_px",
+                ..
+            })
+        ));
         let b = FilterBank {
             scales_px: vec![1.0, f64::NAN],
             n_orientations: 6,
@@ -441,7 +452,10 @@ mod tests {
         };
         assert!(matches!(
             b.check(),
-            Err(VisionError::InvalidParam { field: "n_orientations", .. })
+            Err(VisionError::InvalidParam {
+                field: "n_orientations",
+                ..
+            })
         ));
     }
 

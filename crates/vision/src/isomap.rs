@@ -138,7 +138,7 @@ pub struct Isomap {
     points: Vec<f64>,
     /// Landmark indices into the training points.
     pub landmark_idx: Vec<usize>,
-    /// Geodesic distances, row-major `n_landmarks x n`.
+    /// Geodesic distances to the landmarks, point-major `n x n_landmarks`.
     geodesic: Vec<f64>,
     /// Triangulation map `dim_out x n_landmarks` (eigenvectors / sqrt(eigenvalue)).
     pinv: Vec<f64>,
@@ -150,6 +150,10 @@ pub struct Isomap {
     pub bridges_added: usize,
     /// Embedding of the training points, row-major `n x dim_out`.
     embedding: Vec<f64>,
+    /// Per-axis output shift and scale `(mean, std)` set by [`Isomap::standardize_output`]
+    /// (empty: raw MDS coordinates).
+    #[serde(default)]
+    out_affine: Vec<(f64, f64)>,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -394,9 +398,12 @@ impl Isomap {
             idx
         };
         let geo_rows: Vec<Vec<f64>> = landmark_idx.par_iter().map(|&l| g.dijkstra(l)).collect();
-        let mut geodesic = Vec::with_capacity(m * n);
-        for r in &geo_rows {
-            geodesic.extend_from_slice(r);
+        // point-major (n x m): out-of-sample reads whole rows of its neighbours, cache-friendly
+        let mut geodesic = vec![0.0; n * m];
+        for (a, r) in geo_rows.iter().enumerate() {
+            for (j, v) in r.iter().enumerate() {
+                geodesic[j * m + a] = *v;
+            }
         }
         // classical MDS of landmark squared geodesics
         let sq = DMatrix::from_fn(m, m, |a, b| {
@@ -409,7 +416,10 @@ impl Isomap {
             -0.5 * (sq[(a, b)] - row_mean[a] - row_mean[b] + all_mean)
         });
         let (vals, vecs) = top_eigen(&bmat, max_out, params.seed)?;
-        let positive = vals.iter().take_while(|v| **v > 1e-9 * vals[0].abs().max(1e-300)).count();
+        let positive = vals
+            .iter()
+            .take_while(|v| **v > 1e-9 * vals[0].abs().max(1e-300))
+            .count();
         if positive < max_out {
             if let Components::Fixed(_) = params.n_components {
                 return Err(VisionError::Degenerate {
@@ -442,13 +452,11 @@ impl Isomap {
             eigenvalues: vals[..dim_out].to_vec(),
             bridges_added: bridges,
             embedding: Vec::new(),
+            out_affine: Vec::new(),
         };
         let emb: Vec<Vec<f64>> = (0..n)
             .into_par_iter()
-            .map(|j| {
-                let dl: Vec<f64> = (0..m).map(|a| iso.geodesic[a * n + j]).collect();
-                iso.triangulate(&dl)
-            })
+            .map(|j| iso.triangulate(&iso.geodesic[j * m..(j + 1) * m]))
             .collect();
         iso.embedding = emb.into_iter().flatten().collect();
         Ok(iso)
@@ -471,14 +479,44 @@ impl Isomap {
         let m = self.landmark_idx.len();
         (0..self.dim_out)
             .map(|c| {
-                -0.5 * (0..m)
-                    .map(|a| {
-                        self.pinv[c * m + a]
-                            * (dist_to_landmarks[a] * dist_to_landmarks[a] - self.mean_sq[a])
-                    })
-                    .sum::<f64>()
+                let y = -0.5
+                    * (0..m)
+                        .map(|a| {
+                            self.pinv[c * m + a]
+                                * (dist_to_landmarks[a] * dist_to_landmarks[a] - self.mean_sq[a])
+                        })
+                        .sum::<f64>();
+                match self.out_affine.get(c) {
+                    Some(&(mean, std)) => (y - mean) / std,
+                    None => y,
+                }
             })
             .collect()
+    }
+
+    /// Standardises every output axis to zero mean and unit variance over the training
+    /// embedding; [`Isomap::transform`] applies the same shift and scale out of sample.
+    /// MDS axes are uncorrelated, so this whitens the training embedding. Idempotent.
+    pub fn standardize_output(&mut self) {
+        if !self.out_affine.is_empty() {
+            return;
+        }
+        let d = self.dim_out;
+        let n = (self.embedding.len() / d.max(1)).max(1) as f64;
+        let affine: Vec<(f64, f64)> = (0..d)
+            .map(|c| {
+                let col = self.embedding.iter().skip(c).step_by(d);
+                let mean = col.clone().sum::<f64>() / n;
+                let var = col.map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+                (mean, var.sqrt().max(1e-12))
+            })
+            .collect();
+        for row in self.embedding.chunks_exact_mut(d.max(1)) {
+            for (v, &(mean, std)) in row.iter_mut().zip(&affine) {
+                *v = (*v - mean) / std;
+            }
+        }
+        self.out_affine = affine;
     }
 
     /// Embeds a new point without refitting (landmark triangulation through its k nearest
@@ -493,17 +531,13 @@ impl Isomap {
         if x.iter().any(|v| !v.is_finite()) {
             return Err(VisionError::NonFinite { index: 0 });
         }
-        let n = self.n_points();
         let nb = knn(&self.points, self.dim_in, x, self.params.n_neighbors, None);
         let m = self.landmark_idx.len();
-        let dl: Vec<f64> = (0..m)
-            .map(|a| {
-                let row = &self.geodesic[a * n..(a + 1) * n];
-                nb.iter()
-                    .map(|&(e, j)| e + row[j])
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .collect();
+        let mut dl = vec![f64::INFINITY; m];
+        for &(e, j) in &nb {
+            let row = &self.geodesic[j * m..(j + 1) * m];
+            dl.iter_mut().zip(row).for_each(|(d, g)| *d = d.min(e + g));
+        }
         Ok(self.triangulate(&dl))
     }
 
@@ -536,10 +570,15 @@ fn choose_dim(sq: &DMatrix<f64>, vals: &[f64], vecs: &DMatrix<f64>, max: usize) 
             }
         }
         let cov = sxy / cnt - sx * sy / (cnt * cnt);
-        let r2 = cov * cov / ((sxx / cnt - (sx / cnt).powi(2)) * (syy / cnt - (sy / cnt).powi(2))).max(1e-300);
+        let r2 = cov * cov
+            / ((sxx / cnt - (sx / cnt).powi(2)) * (syy / cnt - (sy / cnt).powi(2))).max(1e-300);
         let resid = 1.0 - r2;
         if resid < 0.05 || prev - resid < 0.01 {
-            return if prev - resid < 0.01 && dim > 1 { dim - 1 } else { dim };
+            return if prev - resid < 0.01 && dim > 1 {
+                dim - 1
+            } else {
+                dim
+            };
         }
         prev = resid;
     }
@@ -559,7 +598,10 @@ mod tests {
         for _ in 0..n {
             let t = 1.5 * std::f64::consts::PI * (1.0 + 2.0 * rng.gen::<f64>());
             let h = 21.0 * rng.gen::<f64>();
-            let nz = |r: &mut ChaCha8Rng| { let v: f64 = StandardNormal.sample(r); noise * v };
+            let nz = |r: &mut ChaCha8Rng| {
+                let v: f64 = StandardNormal.sample(r);
+                noise * v
+            };
             pts.push(vec![
                 t * t.cos() + nz(&mut rng),
                 h + nz(&mut rng),
@@ -638,6 +680,55 @@ mod tests {
     }
 
     #[test]
+    fn standardized_output_is_unit_variance_and_consistent_out_of_sample() {
+        let (pts, _) = swiss_roll(400, 3, 0.0);
+        let (train, test) = pts.split_at(350);
+        let params = IsomapParams {
+            n_neighbors: 8,
+            ..Default::default()
+        };
+        let raw = params.fit(train).unwrap();
+        let mut std_iso = raw.clone();
+        std_iso.standardize_output();
+        let before = std_iso.clone();
+        std_iso.standardize_output(); // idempotent
+        assert_eq!(before, std_iso);
+        let (er, es) = (raw.embedding(), std_iso.embedding());
+        let n = es.len() as f64;
+        let mut affine = Vec::new();
+        for c in 0..2 {
+            let m = es.iter().map(|e| e[c]).sum::<f64>() / n;
+            let v = es.iter().map(|e| (e[c] - m).powi(2)).sum::<f64>() / n;
+            assert!(
+                m.abs() < 1e-9 && (v - 1.0).abs() < 1e-9,
+                "axis {c}: {m} {v}"
+            );
+            let mr = er.iter().map(|e| e[c]).sum::<f64>() / n;
+            let sr = (er.iter().map(|e| (e[c] - mr).powi(2)).sum::<f64>() / n).sqrt();
+            assert!(sr > 1.0, "raw axis {c} spread {sr}");
+            affine.push((mr, sr));
+        }
+        // new points get exactly the training shift and scale
+        for x in test {
+            let (yr, ys) = (raw.transform(x).unwrap(), std_iso.transform(x).unwrap());
+            for c in 0..2 {
+                let want = (yr[c] - affine[c].0) / affine[c].1;
+                assert!((ys[c] - want).abs() < 1e-9, "{ys:?} vs {yr:?}");
+            }
+        }
+        // and survive serialisation (JSON floats round-trip to the last bit or so)
+        let back: Isomap = serde_json::from_str(&serde_json::to_string(&std_iso).unwrap()).unwrap();
+        let (a, b) = (
+            back.transform(&test[0]).unwrap(),
+            std_iso.transform(&test[0]).unwrap(),
+        );
+        assert!(
+            a.iter().zip(&b).all(|(u, v)| (u - v).abs() < 1e-9),
+            "{a:?} vs {b:?}"
+        );
+    }
+
+    #[test]
     fn out_of_sample_matches_full_fit() {
         // 1000 points with k = 8: dense enough that no k-NN edge short-circuits two layers
         // (checked against sklearn Isomap on the same law: second eigenvalue ~ n * var(height))
@@ -672,9 +763,14 @@ mod tests {
             })
             .sum::<f64>()
             / 900.0;
-        eprintln!("out-of-sample mean {mean:.4} worst {worst:.4}, train residual {tr_res:.4} (x spread)");
+        eprintln!(
+            "out-of-sample mean {mean:.4} worst {worst:.4}, train residual {tr_res:.4} (x spread)"
+        );
         assert!(mean < 0.04, "mean relative error {mean}");
-        assert!(mean < 1.5 * tr_res + 0.005, "mean {mean} vs train residual {tr_res}");
+        assert!(
+            mean < 1.5 * tr_res + 0.005,
+            "mean {mean} vs train residual {tr_res}"
+        );
         assert!(worst < 0.12, "worst relative error {worst}");
         // a training point transformed as new lands on its own embedding
         let y = iso.transform(&train[5]).unwrap();
@@ -757,12 +853,24 @@ mod tests {
             n_neighbors: 0,
             ..Default::default()
         };
-        assert!(matches!(p.check(), Err(VisionError::InvalidParam { field: "n_neighbors", .. })));
+        assert!(matches!(
+            p.check(),
+            Err(VisionError::InvalidParam {
+                field: "n_neighbors",
+                ..
+            })
+        ));
         let p = IsomapParams {
             n_components: Components::Fixed(0),
             ..Default::default()
         };
-        assert!(matches!(p.check(), Err(VisionError::InvalidParam { field: "n_components", .. })));
+        assert!(matches!(
+            p.check(),
+            Err(VisionError::InvalidParam {
+                field: "n_components",
+                ..
+            })
+        ));
         let p = IsomapParams {
             landmarks: Landmarks::Count(1),
             ..Default::default()

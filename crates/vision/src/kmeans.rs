@@ -30,7 +30,10 @@ pub(crate) fn kmeans(data: &[f32], d: usize, k: usize, iters: usize, seed: u64) 
     // k-means++
     let mut centres: Vec<f32> = Vec::with_capacity(k * d);
     centres.extend_from_slice(row(rng.gen_range(0..n)));
-    let mut dmin: Vec<f32> = (0..n).into_par_iter().map(|i| dist2(row(i), &centres[0..d])).collect();
+    let mut dmin: Vec<f32> = (0..n)
+        .into_par_iter()
+        .map(|i| dist2(row(i), &centres[0..d]))
+        .collect();
     while centres.len() < k * d {
         let total: f64 = dmin.iter().map(|&v| f64::from(v)).sum();
         let pick = if total > 0.0 {
@@ -119,7 +122,10 @@ mod tests {
         cs.sort_by(|x, y| (x.0 + 2.0 * x.1).total_cmp(&(y.0 + 2.0 * y.1)));
         let want = [(0.0, 0.0), (10.0, 0.0), (0.0, 10.0)];
         for (c, w) in cs.iter().zip(want) {
-            assert!((c.0 - w.0).abs() < 0.3 && (c.1 - w.1).abs() < 0.3, "{c:?} vs {w:?}");
+            assert!(
+                (c.0 - w.0).abs() < 0.3 && (c.1 - w.1).abs() < 0.3,
+                "{c:?} vs {w:?}"
+            );
         }
     }
 }

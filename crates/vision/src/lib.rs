@@ -1,5 +1,5 @@
 //! Appearance features for terrain patches (DESIGN.md §1, paper Sec. III): normalised colour
-//! `rg`, texton histograms (Varma-Zisserman, the paper's ref. [24]) and Isomap with landmarks and
+//! `rg`, texton histograms (Varma-Zisserman, the paper's ref. \[24\]) and Isomap with landmarks and
 //! out-of-sample embedding.
 //!
 //! Pure: takes borrowed image patches ([`PatchRef`]) and vectors, never opens files, never reads

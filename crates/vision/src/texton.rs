@@ -1,4 +1,4 @@
-//! Texton dictionary and texton-histogram patch descriptor (Varma and Zisserman, paper ref. [24]).
+//! Texton dictionary and texton-histogram patch descriptor (Varma and Zisserman, paper ref. \[24\]).
 //!
 //! Per pixel (on a grid every `stride_px` px): the [`FilterBank`] responses of the Weber-normalised
 //! intensity (I / mean(I) - 1, so a global illumination change cancels), contrast-normalised as in
@@ -73,10 +73,18 @@ impl TextonParams {
             return Err(bad("samples_per_patch", "0".into(), ">= 1"));
         }
         if self.max_samples < self.n_textons {
-            return Err(bad("max_samples", self.max_samples.to_string(), ">= n_textons"));
+            return Err(bad(
+                "max_samples",
+                self.max_samples.to_string(),
+                ">= n_textons",
+            ));
         }
         if !(self.colour_weight.is_finite() && self.colour_weight >= 0.0) {
-            return Err(bad("colour_weight", self.colour_weight.to_string(), "finite and >= 0"));
+            return Err(bad(
+                "colour_weight",
+                self.colour_weight.to_string(),
+                "finite and >= 0",
+            ));
         }
         Ok(())
     }
@@ -104,7 +112,11 @@ fn pixel_vectors(params: &TextonParams, patch: PatchRef<'_>, colour: bool) -> Re
     let planes = to_planes(patch, colour)?;
     let mut inten = planes.intensity;
     let mean = inten.data.iter().map(|&v| f64::from(v)).sum::<f64>() / inten.data.len() as f64;
-    let inv = if mean > 1e-6 { (1.0 / mean) as f32 } else { 0.0 };
+    let inv = if mean > 1e-6 {
+        (1.0 / mean) as f32
+    } else {
+        0.0
+    };
     inten.data.iter_mut().for_each(|v| *v = *v * inv - 1.0);
     let r = params.bank.responses(&inten, params.stride_px)?;
     let nf = r.n_features;
@@ -165,11 +177,16 @@ impl TextonDictionary {
                 let dim = params.bank.n_responses() + if colour { 2 } else { 0 };
                 let n = v.len() / dim;
                 let mut idx: Vec<usize> = (0..n).collect();
-                let mut rng = ChaCha8Rng::seed_from_u64(params.seed ^ (pi as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+                let mut rng = ChaCha8Rng::seed_from_u64(
+                    params.seed ^ (pi as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                );
                 idx.shuffle(&mut rng);
                 idx.truncate(per_patch);
                 idx.sort_unstable();
-                Ok(idx.iter().flat_map(|&i| v[i * dim..(i + 1) * dim].iter().copied()).collect())
+                Ok(idx
+                    .iter()
+                    .flat_map(|&i| v[i * dim..(i + 1) * dim].iter().copied())
+                    .collect())
             })
             .collect();
         let dim = params.bank.n_responses() + if colour { 2 } else { 0 };
@@ -197,11 +214,17 @@ impl TextonDictionary {
             scale[t] = (w / var.sqrt().max(1e-6)) as f32;
         }
         for row in data.chunks_exact_mut(dim) {
-            for t in 0..dim {
-                row[t] = (row[t] - mean[t]) * scale[t];
+            for ((x, m), sc) in row.iter_mut().zip(&mean).zip(&scale) {
+                *x = (*x - m) * sc;
             }
         }
-        let centres = kmeans(&data, dim, params.n_textons, params.kmeans_iters, params.seed);
+        let centres = kmeans(
+            &data,
+            dim,
+            params.n_textons,
+            params.kmeans_iters,
+            params.seed,
+        );
         Ok(TextonDictionary {
             params: params.clone(),
             colour,
@@ -223,8 +246,8 @@ impl TextonDictionary {
         let dim = self.dim;
         let mut counts = vec![0u32; self.n_textons()];
         for row in v.chunks_exact_mut(dim) {
-            for t in 0..dim {
-                row[t] = (row[t] - self.mean[t]) * self.scale[t];
+            for ((x, m), sc) in row.iter_mut().zip(&self.mean).zip(&self.scale) {
+                *x = (*x - m) * sc;
             }
             counts[nearest(row, &self.centres, dim).0] += 1;
         }
@@ -240,7 +263,7 @@ mod tests {
 
     fn checker(period: u32, a: [u8; 3], b: [u8; 3]) -> RgbImage {
         RgbImage::from_fn(48, 48, |x, y| {
-            if ((x / period) + (y / period)) % 2 == 0 {
+            if ((x / period) + (y / period)).is_multiple_of(2) {
                 Rgb(a)
             } else {
                 Rgb(b)
@@ -324,12 +347,24 @@ mod tests {
             n_textons: 1,
             ..TextonParams::default()
         };
-        assert!(matches!(p.check(), Err(VisionError::InvalidParam { field: "n_textons", .. })));
+        assert!(matches!(
+            p.check(),
+            Err(VisionError::InvalidParam {
+                field: "n_textons",
+                ..
+            })
+        ));
         let p = TextonParams {
             stride_px: 0,
             ..TextonParams::default()
         };
-        assert!(matches!(p.check(), Err(VisionError::InvalidParam { field: "stride_px", .. })));
+        assert!(matches!(
+            p.check(),
+            Err(VisionError::InvalidParam {
+                field: "stride_px",
+                ..
+            })
+        ));
         let p = TextonParams {
             colour_weight: f64::NAN,
             ..TextonParams::default()

@@ -54,12 +54,13 @@ fn format_info(path: &str, files: &[String], info: &BagInfo) -> String {
     let _ = writeln!(s, "path:        {path}");
     let _ = writeln!(s, "files:       {}", files.join(", "));
     let _ = writeln!(s, "messages:    {}", info.message_count);
+    let secs = |ns: u64| format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000);
     let _ = writeln!(
         s,
-        "duration:    {:.3} s (start {:.9} s, end {:.9} s)",
+        "duration:    {:.3} s (start {} s, end {} s)",
         info.duration_s(),
-        info.start_ns as f64 * 1e-9,
-        info.end_ns as f64 * 1e-9
+        secs(info.start_ns),
+        secs(info.end_ns)
     );
     let compression = if info.compression.is_empty() {
         "unknown".to_string()
@@ -135,7 +136,10 @@ mod tests {
             error: None,
         };
         let text = format_info("b", &["b/b_0.mcap".into()], &info);
-        assert!(text.contains("duration:    1.000 s"), "{text}");
+        assert!(
+            text.contains("duration:    1.000 s (start 0.000000000 s, end 1.000000000 s)"),
+            "{text}"
+        );
         assert!(text.contains("compression: zstd"), "{text}");
         assert!(text.contains("sensor_msgs/msg/Imu"), "{text}");
         assert!(text.contains("100.00"), "{text}");

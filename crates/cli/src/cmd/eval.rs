@@ -9,7 +9,10 @@ use std::time::Instant;
 
 use anyhow::{anyhow, bail, Context, Result};
 use rayon::prelude::*;
-use slipmap_learn::{class_error_pct, matched_class_error_pct, slip_mae_pct, slip_rmse_pct, ClassCount, Scenario, SlipEm};
+use slipmap_learn::{
+    class_error_pct, matched_class_error_pct, slip_mae_pct, slip_rmse_pct, ClassCount, Scenario,
+    SlipEm,
+};
 
 use crate::table::{featurize, FeatureKind, SampleRow, SampleTable, Split};
 
@@ -22,7 +25,11 @@ pub struct Args {
     #[arg(long, value_enum, default_value = "given")]
     pub features: FeatureKind,
     /// Comma-separated scenarios to run.
-    #[arg(long, default_value = "unsupervised,automatic,supervised", value_delimiter = ',')]
+    #[arg(
+        long,
+        default_value = "unsupervised,automatic,supervised",
+        value_delimiter = ','
+    )]
     pub scenarios: Vec<String>,
     /// Number of terrain classes, or `auto` (BIC); default: the number of distinct labels (else 3).
     #[arg(long)]
@@ -56,12 +63,22 @@ struct Score {
 pub fn run(args: Args) -> Result<()> {
     let started = Instant::now();
     let table = SampleTable::read(&args.table)?;
-    let scenarios: Vec<Scenario> = args.scenarios.iter().map(|s| s.parse::<Scenario>().map_err(|e| anyhow!("--scenarios: {e}"))).collect::<Result<_>>()?;
+    let scenarios: Vec<Scenario> = args
+        .scenarios
+        .iter()
+        .map(|s| {
+            s.parse::<Scenario>()
+                .map_err(|e| anyhow!("--scenarios: {e}"))
+        })
+        .collect::<Result<_>>()?;
     if scenarios.is_empty() {
         bail!("--scenarios: give at least one of unsupervised, automatic, supervised");
     }
     if !table.has_split {
-        bail!("{}: line 1, column `split`: `slipmap eval` needs a split column (train/test)", table.path.display());
+        bail!(
+            "{}: line 1, column `split`: `slipmap eval` needs a split column (train/test)",
+            table.path.display()
+        );
     }
     let n_labels = table.label_names.len();
     let classes: ClassCount = match &args.classes {
@@ -70,17 +87,31 @@ pub fn run(args: Args) -> Result<()> {
         None => ClassCount::Fixed(3),
     };
     if scenarios.contains(&Scenario::Supervised) && !table.has_label {
-        bail!("{}: line 1, column `label`: the supervised scenario needs a label column", table.path.display());
+        bail!(
+            "{}: line 1, column `label`: the supervised scenario needs a label column",
+            table.path.display()
+        );
     }
     let runs = table.runs();
     let mut jobs = Vec::new();
     for (run, idx) in &runs {
-        let train: Vec<&SampleRow> = idx.iter().map(|i| &table.rows[*i]).filter(|r| r.split == Some(Split::Train)).collect();
-        let test: Vec<&SampleRow> = idx.iter().map(|i| &table.rows[*i]).filter(|r| r.split == Some(Split::Test)).collect();
+        let train: Vec<&SampleRow> = idx
+            .iter()
+            .map(|i| &table.rows[*i])
+            .filter(|r| r.split == Some(Split::Train))
+            .collect();
+        let test: Vec<&SampleRow> = idx
+            .iter()
+            .map(|i| &table.rows[*i])
+            .filter(|r| r.split == Some(Split::Test))
+            .collect();
         let first_line = table.rows[idx[0]].line;
         for (name, rows) in [("train", &train), ("test", &test)] {
             if rows.is_empty() {
-                bail!("{}: line {first_line}, column `split`: run {run} has no `{name}` rows (empty split)", table.path.display());
+                bail!(
+                    "{}: line {first_line}, column `split`: run {run} has no `{name}` rows (empty split)",
+                    table.path.display()
+                );
             }
         }
         if let ClassCount::Fixed(k) = classes {
@@ -95,7 +126,11 @@ pub fn run(args: Args) -> Result<()> {
         }
         if scenarios.contains(&Scenario::Supervised) {
             if let Some(r) = train.iter().chain(&test).find(|r| r.label.is_none()) {
-                bail!("{}: line {}, column `label`: empty label (the supervised scenario needs every label)", table.path.display(), r.line);
+                bail!(
+                    "{}: line {}, column `label`: empty label (the supervised scenario needs every label)",
+                    table.path.display(),
+                    r.line
+                );
             }
         }
         jobs.push((*run, train, test));
@@ -106,25 +141,36 @@ pub fn run(args: Args) -> Result<()> {
         .map(|(run, train, test)| -> Result<Vec<Score>> {
             let (ftrain, ftest, spec) = featurize(args.features, &table, train, test)?;
             let ds = table.dataset(train, &ftrain)?;
-            let truth: Vec<usize> = test.iter().map(|r| table.label_index(r).unwrap_or(0)).collect();
+            let truth: Vec<usize> = test
+                .iter()
+                .map(|r| table.label_index(r).unwrap_or(0))
+                .collect();
             let slip_truth: Vec<f64> = test.iter().map(|r| r.score_slip_pct()).collect();
             let mut out = Vec::new();
             for sc in &scenarios {
                 let k_sup = ClassCount::Fixed(n_labels.max(1));
                 let params = SlipEm::params(3)
-                    .classes(if *sc == Scenario::Supervised { k_sup } else { classes })
+                    .classes(if *sc == Scenario::Supervised {
+                        k_sup
+                    } else {
+                        classes
+                    })
                     .scenario(*sc)
                     .n_restarts(args.restarts)
                     .seed(args.seed.wrapping_add(*run as u64))
                     .nonneg(args.nonneg)
                     .outlier(outlier)
                     .feature_spec(Some(spec.clone()));
-                let model = params.fit(&ds).with_context(|| format!("run {run}, scenario {sc}"))?;
+                let model = params
+                    .fit(&ds)
+                    .with_context(|| format!("run {run}, scenario {sc}"))?;
                 let mut pred_class = Vec::with_capacity(test.len());
                 let mut pred_slip = Vec::with_capacity(test.len());
                 for f in &ftest {
                     let i = pred_class.len();
-                    let p = model.predict(f, test[i].slope_deg).with_context(|| format!("run {run}: predicting line {}", test[i].line))?;
+                    let p = model
+                        .predict(f, test[i].slope_deg)
+                        .with_context(|| format!("run {run}: predicting line {}", test[i].line))?;
                     pred_class.push(p.class);
                     pred_slip.push(p.slip_pct);
                 }
@@ -135,36 +181,71 @@ pub fn run(args: Args) -> Result<()> {
                 } else {
                     matched_class_error_pct(&truth, &pred_class, model.n_classes().max(n_labels))
                 };
-                out.push(Score { class_error_pct, slip_mae_pct: slip_mae_pct(&slip_truth, &pred_slip), slip_rmse_pct: slip_rmse_pct(&slip_truth, &pred_slip) });
+                out.push(Score {
+                    class_error_pct,
+                    slip_mae_pct: slip_mae_pct(&slip_truth, &pred_slip),
+                    slip_rmse_pct: slip_rmse_pct(&slip_truth, &pred_slip),
+                });
             }
             Ok(out)
         })
         .collect::<Result<_>>()?;
     let n_runs = per_run.len() as f64;
-    let mean = |s: usize, f: fn(&Score) -> f64| per_run.iter().map(|r| f(&r[s])).sum::<f64>() / n_runs;
+    let mean =
+        |s: usize, f: fn(&Score) -> f64| per_run.iter().map(|r| f(&r[s])).sum::<f64>() / n_runs;
     let means: Vec<Score> = (0..scenarios.len())
-        .map(|s| Score { class_error_pct: mean(s, |x| x.class_error_pct), slip_mae_pct: mean(s, |x| x.slip_mae_pct), slip_rmse_pct: mean(s, |x| x.slip_rmse_pct) })
+        .map(|s| Score {
+            class_error_pct: mean(s, |x| x.class_error_pct),
+            slip_mae_pct: mean(s, |x| x.slip_mae_pct),
+            slip_rmse_pct: mean(s, |x| x.slip_rmse_pct),
+        })
         .collect();
     let get = |sc: Scenario| scenarios.iter().position(|s| *s == sc).map(|i| means[i]);
-    let gap = match (get(Scenario::Unsupervised), get(Scenario::Automatic), get(Scenario::Supervised)) {
+    let gap = match (
+        get(Scenario::Unsupervised),
+        get(Scenario::Automatic),
+        get(Scenario::Supervised),
+    ) {
         (Some(u), Some(a), Some(s)) => Some((
             100.0 * (u.slip_mae_pct - a.slip_mae_pct) / (u.slip_mae_pct - s.slip_mae_pct),
-            100.0 * (u.class_error_pct - a.class_error_pct) / (u.class_error_pct - s.class_error_pct),
+            100.0 * (u.class_error_pct - a.class_error_pct)
+                / (u.class_error_pct - s.class_error_pct),
         )),
         _ => None,
     };
     let seconds = started.elapsed().as_secs_f64();
-    println!("{} ({} runs, features {}, classes {})", table.path.display(), per_run.len(), args.features.name(), class_text(classes));
-    println!("{:<14} {:>15} {:>12} {:>13}", "scenario", "class_error_%", "slip_mae_%", "slip_rmse_%");
+    println!(
+        "{} ({} runs, features {}, classes {})",
+        table.path.display(),
+        per_run.len(),
+        args.features.name(),
+        class_text(classes)
+    );
+    println!(
+        "{:<14} {:>15} {:>12} {:>13}",
+        "scenario", "class_error_%", "slip_mae_%", "slip_rmse_%"
+    );
     for (sc, m) in scenarios.iter().zip(&means) {
-        println!("{:<14} {:>15.2} {:>12.2} {:>13.2}", sc.name(), m.class_error_pct, m.slip_mae_pct, m.slip_rmse_pct);
+        println!(
+            "{:<14} {:>15.2} {:>12.2} {:>13.2}",
+            sc.name(),
+            m.class_error_pct,
+            m.slip_mae_pct,
+            m.slip_rmse_pct
+        );
     }
     if let Some((g_slip, g_class)) = gap {
         println!("gap closed by automatic supervision: slip MAE {g_slip:.1} %, class error {g_class:.1} %");
     }
     println!("({seconds:.2} s)");
     if let Some(out) = &args.json {
-        let num = |v: f64| if v.is_finite() { serde_json::json!(v) } else { serde_json::Value::Null };
+        let num = |v: f64| {
+            if v.is_finite() {
+                serde_json::json!(v)
+            } else {
+                serde_json::Value::Null
+            }
+        };
         let mut sc_json = serde_json::Map::new();
         for (sc, m) in scenarios.iter().zip(&means) {
             sc_json.insert(
@@ -185,7 +266,8 @@ pub fn run(args: Args) -> Result<()> {
             "gap_closed_pct": gap.map_or(serde_json::Value::Null, |(a, b)| serde_json::json!({"slip_mae": num(a), "class_error": num(b)})),
             "seconds": seconds,
         });
-        std::fs::write(out, serde_json::to_string_pretty(&j)? + "\n").with_context(|| format!("writing {}", out.display()))?;
+        std::fs::write(out, serde_json::to_string_pretty(&j)? + "\n")
+            .with_context(|| format!("writing {}", out.display()))?;
     }
     Ok(())
 }

@@ -32,12 +32,27 @@ pub struct Args {
 /// Reads a row's patch image (8-bit RGB, RGBA with alpha dropped, or grey) and crops it; errors
 /// name the table row.
 pub fn load_patch(table: &SampleTable, row: &SampleRow) -> Result<Patch> {
-    let rel = row
-        .patch
-        .as_deref()
-        .ok_or_else(|| anyhow!("{}: line {}, column `patch`: no patch path in this row", table.path.display(), row.line))?;
-    let img = read_image(&table.folder.join(rel)).with_context(|| format!("{}: line {}, column `patch`", table.path.display(), row.line))?;
-    crop_patch(&img, row.patch_crop_px).with_context(|| format!("{}: line {}, columns `patch_x/y/w/h`", table.path.display(), row.line))
+    let rel = row.patch.as_deref().ok_or_else(|| {
+        anyhow!(
+            "{}: line {}, column `patch`: no patch path in this row",
+            table.path.display(),
+            row.line
+        )
+    })?;
+    let img = read_image(&table.folder.join(rel)).with_context(|| {
+        format!(
+            "{}: line {}, column `patch`",
+            table.path.display(),
+            row.line
+        )
+    })?;
+    crop_patch(&img, row.patch_crop_px).with_context(|| {
+        format!(
+            "{}: line {}, columns `patch_x/y/w/h`",
+            table.path.display(),
+            row.line
+        )
+    })
 }
 
 fn read_image(path: &Path) -> Result<Patch> {
@@ -54,7 +69,11 @@ fn read_image(path: &Path) -> Result<Patch> {
 fn crop_patch(img: &Patch, crop: Option<[u32; 4]>) -> Result<Patch> {
     let (w, h) = img.view().size_px();
     let [x, y, cw, ch] = crop.unwrap_or([0, 0, w, h]);
-    if cw == 0 || ch == 0 || u64::from(x) + u64::from(cw) > u64::from(w) || u64::from(y) + u64::from(ch) > u64::from(h) {
+    if cw == 0
+        || ch == 0
+        || u64::from(x) + u64::from(cw) > u64::from(w)
+        || u64::from(y) + u64::from(ch) > u64::from(h)
+    {
         bail!("crop x={x} y={y} w={cw} h={ch} is not inside the {w}x{h} image");
     }
     if crop.is_none() {
@@ -74,11 +93,18 @@ fn load_patches(table: &SampleTable, rows: &[&SampleRow]) -> Result<Vec<Patch>> 
             Some(p) => {
                 files.insert(p, ());
             }
-            None => bail!("{}: line {}, column `patch`: empty patch path", table.path.display(), r.line),
+            None => bail!(
+                "{}: line {}, column `patch`: empty patch path",
+                table.path.display(),
+                r.line
+            ),
         }
     }
     let names: Vec<&str> = files.keys().copied().collect();
-    let decoded: Vec<Result<Patch>> = names.par_iter().map(|n| read_image(&table.folder.join(n))).collect();
+    let decoded: Vec<Result<Patch>> = names
+        .par_iter()
+        .map(|n| read_image(&table.folder.join(n)))
+        .collect();
     let cache: BTreeMap<&str, Result<Patch>> = names.into_iter().zip(decoded).collect();
     rows.par_iter()
         .map(|r| {
@@ -89,8 +115,13 @@ fn load_patches(table: &SampleTable, rows: &[&SampleRow]) -> Result<Vec<Patch>> 
                 Some(Err(e)) => return Err(anyhow!("{e:#}")).with_context(ctx),
                 None => bail!("{}: internal: patch {name} not loaded", ctx()),
             };
-            crop_patch(img, r.patch_crop_px)
-                .with_context(|| format!("{}: line {}, columns `patch_x/y/w/h`", table.path.display(), r.line))
+            crop_patch(img, r.patch_crop_px).with_context(|| {
+                format!(
+                    "{}: line {}, columns `patch_x/y/w/h`",
+                    table.path.display(),
+                    r.line
+                )
+            })
         })
         .collect()
 }
@@ -101,6 +132,9 @@ pub fn featurizer_params(kind: &str) -> Result<FeaturizerParams> {
     Ok(FeaturizerParams::new(kind))
 }
 
+/// Features of one run's train rows, its test rows, and the spec to store in the model.
+pub type RunFeatures = (Vec<Vec<f64>>, Vec<Vec<f64>>, FeatureSpec);
+
 /// Features of one run: fits the featurizer (texton dictionary and Isomap) on the `train` rows
 /// only, returns their fitted features, embeds the `test` rows out of sample, and returns the
 /// spec (with the serialised featurizer) to store in the model.
@@ -109,22 +143,32 @@ pub fn featurize_runs(
     table: &SampleTable,
     train: &[&SampleRow],
     test: &[&SampleRow],
-) -> Result<(Vec<Vec<f64>>, Vec<Vec<f64>>, FeatureSpec)> {
+) -> Result<RunFeatures> {
     let params = featurizer_params(kind)?;
     if !table.has_patch {
-        bail!("{}: line 1, column `patch`: `--features {kind}` needs a patch column", table.path.display());
+        bail!(
+            "{}: line 1, column `patch`: `--features {kind}` needs a patch column",
+            table.path.display()
+        );
     }
     if train.is_empty() {
-        bail!("{}: no train rows to fit `{kind}` features on", table.path.display());
+        bail!(
+            "{}: no train rows to fit `{kind}` features on",
+            table.path.display()
+        );
     }
     let train_p = load_patches(table, train)?;
     let test_p = load_patches(table, test)?;
     let train_v: Vec<PatchRef> = train_p.iter().map(Patch::view).collect();
     let test_v: Vec<PatchRef> = test_p.iter().map(Patch::view).collect();
-    let fz = params.fit(&train_v).map_err(|e| row_error(table, train, &train_v, e))?;
+    let fz = params
+        .fit(&train_v)
+        .map_err(|e| row_error(table, train, &train_v, e))?;
     let ftrain = match fz.params.kind {
         FeatureKind::Texton => fz.train_features(),
-        FeatureKind::Rg => fz.transform_batch(&train_v).map_err(|e| row_error(table, train, &train_v, e))?,
+        FeatureKind::Rg => fz
+            .transform_batch(&train_v)
+            .map_err(|e| row_error(table, train, &train_v, e))?,
     };
     let ftest = transform_rows(&fz, table, test, &test_v)?;
     let spec = FeatureSpec {
@@ -135,22 +179,46 @@ pub fn featurize_runs(
     Ok((ftrain, ftest, spec))
 }
 
-fn transform_rows(fz: &Featurizer, table: &SampleTable, rows: &[&SampleRow], patches: &[PatchRef]) -> Result<Vec<Vec<f64>>> {
+fn transform_rows(
+    fz: &Featurizer,
+    table: &SampleTable,
+    rows: &[&SampleRow],
+    patches: &[PatchRef],
+) -> Result<Vec<Vec<f64>>> {
     rows.par_iter()
         .zip(patches.par_iter())
         .map(|(r, p)| {
-            fz.transform(*p)
-                .map_err(|e| anyhow!("{}: line {}, column `patch`: {e}", table.path.display(), r.line))
+            fz.transform(*p).map_err(|e| {
+                anyhow!(
+                    "{}: line {}, column `patch`: {e}",
+                    table.path.display(),
+                    r.line
+                )
+            })
         })
         .collect()
 }
 
 /// Names the first row whose patch fails on its own; otherwise passes the error on.
-fn row_error(table: &SampleTable, rows: &[&SampleRow], patches: &[PatchRef], e: slipmap_vision::VisionError) -> anyhow::Error {
-    if matches!(e, slipmap_vision::VisionError::NeedsColour | slipmap_vision::VisionError::AllBlack { .. } | slipmap_vision::VisionError::EmptyPatch { .. }) {
+fn row_error(
+    table: &SampleTable,
+    rows: &[&SampleRow],
+    patches: &[PatchRef],
+    e: slipmap_vision::VisionError,
+) -> anyhow::Error {
+    if matches!(
+        e,
+        slipmap_vision::VisionError::NeedsColour
+            | slipmap_vision::VisionError::AllBlack { .. }
+            | slipmap_vision::VisionError::EmptyPatch { .. }
+    ) {
         for (r, p) in rows.iter().zip(patches) {
             if let Err(e2) = slipmap_vision::mean_rg(*p) {
-                return anyhow!("{}: line {}, column `patch`: {e2}", table.path.display(), r.line);
+                return anyhow!(
+                    "{}: line {}, column `patch`: {e2}",
+                    table.path.display(),
+                    r.line
+                );
             }
         }
     }
@@ -161,26 +229,49 @@ fn row_error(table: &SampleTable, rows: &[&SampleRow], patches: &[PatchRef], e: 
 pub fn run(args: Args) -> Result<()> {
     let table = SampleTable::read(&args.table)?;
     if !table.has_patch {
-        bail!("{}: line 1, column `patch`: the table has no patch column", table.path.display());
+        bail!(
+            "{}: line 1, column `patch`: the table has no patch column",
+            table.path.display()
+        );
     }
     let mut features: Vec<Option<Vec<f64>>> = vec![None; table.rows.len()];
-    let index: BTreeMap<u64, usize> = table.rows.iter().enumerate().map(|(i, r)| (r.line, i)).collect();
+    let index: BTreeMap<u64, usize> = table
+        .rows
+        .iter()
+        .enumerate()
+        .map(|(i, r)| (r.line, i))
+        .collect();
     for (run, idx) in table.runs() {
         let rows: Vec<&SampleRow> = idx.iter().map(|i| &table.rows[*i]).collect();
         let train: Vec<&SampleRow> = if table.has_split {
-            rows.iter().copied().filter(|r| r.split == Some(Split::Train)).collect()
+            rows.iter()
+                .copied()
+                .filter(|r| r.split == Some(Split::Train))
+                .collect()
         } else {
             rows.clone()
         };
-        let other: Vec<&SampleRow> = rows.iter().copied().filter(|r| table.has_split && r.split != Some(Split::Train)).collect();
+        let other: Vec<&SampleRow> = rows
+            .iter()
+            .copied()
+            .filter(|r| table.has_split && r.split != Some(Split::Train))
+            .collect();
         if train.is_empty() {
-            bail!("{}: run {run} has no train rows to fit features on", table.path.display());
+            bail!(
+                "{}: run {run} has no train rows to fit features on",
+                table.path.display()
+            );
         }
         let (ftr, fte, _) = featurize_runs(&args.features, &table, &train, &other)?;
         for (r, f) in train.iter().zip(ftr).chain(other.iter().zip(fte)) {
             features[index[&r.line]] = Some(f);
         }
-        tracing::info!(run, train = train.len(), other = other.len(), "features computed");
+        tracing::info!(
+            run,
+            train = train.len(),
+            other = other.len(),
+            "features computed"
+        );
     }
     write_table(&table, &features, &args.out)
 }
@@ -192,24 +283,34 @@ fn write_table(table: &SampleTable, features: &[Option<Vec<f64>>], out: &Path) -
         .from_path(&table.path)
         .with_context(|| format!("re-reading {}", table.path.display()))?;
     let headers = rdr.headers()?.clone();
-    let is_f = |h: &str| h.len() > 1 && h.starts_with('f') && h[1..].chars().all(|c| c.is_ascii_digit());
+    let is_f =
+        |h: &str| h.len() > 1 && h.starts_with('f') && h[1..].chars().all(|c| c.is_ascii_digit());
     let keep: Vec<usize> = (0..headers.len()).filter(|&i| !is_f(&headers[i])).collect();
     let dim = features.iter().flatten().map(Vec::len).next().unwrap_or(0);
-    let mut w = csv::Writer::from_path(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut w =
+        csv::Writer::from_path(out).with_context(|| format!("creating {}", out.display()))?;
     let mut head: Vec<String> = keep.iter().map(|&i| headers[i].to_string()).collect();
     head.extend((0..dim).map(|k| format!("f{k}")));
     w.write_record(&head)?;
     for (rec, f) in rdr.records().zip(features) {
         let rec = rec?;
-        let mut cells: Vec<String> = keep.iter().map(|&i| rec.get(i).unwrap_or_default().to_string()).collect();
+        let mut cells: Vec<String> = keep
+            .iter()
+            .map(|&i| rec.get(i).unwrap_or_default().to_string())
+            .collect();
         match f {
             Some(f) => cells.extend(f.iter().map(|v| format!("{v:.9}"))),
             None => cells.extend((0..dim).map(|_| String::new())),
         }
         w.write_record(&cells)?;
     }
-    w.flush().with_context(|| format!("writing {}", out.display()))?;
-    println!("wrote {} ({} rows, {dim} features)", out.display(), features.len());
+    w.flush()
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "wrote {} ({} rows, {dim} features)",
+        out.display(),
+        features.len()
+    );
     Ok(())
 }
 
@@ -232,7 +333,11 @@ mod tests {
     #[test]
     fn bad_crop_and_unreadable_file_name_the_row() {
         let dir = tempfile::tempdir().unwrap();
-        write_png(dir.path(), "a.png", &image::RgbImage::from_pixel(20, 10, image::Rgb([100, 50, 20])));
+        write_png(
+            dir.path(),
+            "a.png",
+            &image::RgbImage::from_pixel(20, 10, image::Rgb([100, 50, 20])),
+        );
         std::fs::write(dir.path().join("bad.png"), b"not a png").unwrap();
         let t = table_in(
             dir.path(),
@@ -240,9 +345,18 @@ mod tests {
              0,train,a.png,0,0,20,10,1,2\n0,test,a.png,15,0,10,10,1,2\n0,test,bad.png,,,,,1,2\n",
         );
         let rows: Vec<&SampleRow> = t.rows.iter().collect();
-        let e = format!("{:#}", featurize_runs("rg", &t, &rows[..1], &rows[1..2]).unwrap_err());
-        assert!(e.contains("line 3") && e.contains("not inside the 20x10 image"), "{e}");
-        let e = format!("{:#}", featurize_runs("rg", &t, &rows[..1], &rows[2..3]).unwrap_err());
+        let e = format!(
+            "{:#}",
+            featurize_runs("rg", &t, &rows[..1], &rows[1..2]).unwrap_err()
+        );
+        assert!(
+            e.contains("line 3") && e.contains("not inside the 20x10 image"),
+            "{e}"
+        );
+        let e = format!(
+            "{:#}",
+            featurize_runs("rg", &t, &rows[..1], &rows[2..3]).unwrap_err()
+        );
         assert!(e.contains("line 4") && e.contains("bad.png"), "{e}");
         let (tr, te, spec) = featurize_runs("rg", &t, &rows[..1], &rows[..1]).unwrap();
         assert_eq!(spec.dim, 2);
@@ -252,11 +366,21 @@ mod tests {
     #[test]
     fn grey_images_refuse_rg_and_rgba_drops_alpha() {
         let dir = tempfile::tempdir().unwrap();
-        image::GrayImage::from_pixel(8, 8, image::Luma([90])).save(dir.path().join("g.png")).unwrap();
-        image::RgbaImage::from_pixel(8, 8, image::Rgba([100, 50, 50, 0])).save(dir.path().join("c.png")).unwrap();
-        let t = table_in(dir.path(), "patch,slope_deg,slip_pct\ng.png,1,2\nc.png,1,2\n");
+        image::GrayImage::from_pixel(8, 8, image::Luma([90]))
+            .save(dir.path().join("g.png"))
+            .unwrap();
+        image::RgbaImage::from_pixel(8, 8, image::Rgba([100, 50, 50, 0]))
+            .save(dir.path().join("c.png"))
+            .unwrap();
+        let t = table_in(
+            dir.path(),
+            "patch,slope_deg,slip_pct\ng.png,1,2\nc.png,1,2\n",
+        );
         let rows: Vec<&SampleRow> = t.rows.iter().collect();
-        let e = format!("{:#}", featurize_runs("rg", &t, &rows[..1], &[]).unwrap_err());
+        let e = format!(
+            "{:#}",
+            featurize_runs("rg", &t, &rows[..1], &[]).unwrap_err()
+        );
         assert!(e.contains("line 2") && e.contains("rg needs colour"), "{e}");
         let (tr, _, _) = featurize_runs("rg", &t, &rows[1..], &[]).unwrap();
         assert_eq!(tr[0], vec![0.5, 0.25]);

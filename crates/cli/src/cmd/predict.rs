@@ -24,10 +24,15 @@ pub struct Args {
 
 /// Runs `slipmap predict`.
 pub fn run(args: Args) -> Result<()> {
-    let text = std::fs::read_to_string(&args.model).with_context(|| format!("reading model {}", args.model.display()))?;
-    let model = SlipModel::from_json(&text).with_context(|| format!("loading model {}", args.model.display()))?;
+    let text = std::fs::read_to_string(&args.model)
+        .with_context(|| format!("reading model {}", args.model.display()))?;
+    let model = SlipModel::from_json(&text)
+        .with_context(|| format!("loading model {}", args.model.display()))?;
     let table = SampleTable::read(&args.table)?;
-    let given = matches!(model.feature_spec().map(|s| s.kind.as_str()), None | Some("given"));
+    let given = matches!(
+        model.feature_spec().map(|s| s.kind.as_str()),
+        None | Some("given")
+    );
     if given && table.n_features != model.n_features() {
         bail!(
             "{}: line 1, column `f{}`: the table has {} features, the model {}",
@@ -41,14 +46,25 @@ pub fn run(args: Args) -> Result<()> {
     let feats = featurize_with_spec(model.feature_spec(), &table, &rows)?;
     let names = &model.summary().class_names;
     let mut out: Box<dyn Write> = match &args.out {
-        Some(p) => Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
+        Some(p) => Box::new(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
         None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
     };
-    writeln!(out, "line,run,class,class_name,class_prob,slip_pct,slip_mean_pct,slip_std_pct")?;
+    writeln!(
+        out,
+        "line,run,class,class_name,class_prob,slip_pct,slip_mean_pct,slip_std_pct"
+    )?;
     for (r, f) in rows.iter().zip(&feats) {
-        let p = model.predict(f, r.slope_deg).with_context(|| format!("{}: line {}", table.path.display(), r.line))?;
+        let p = model
+            .predict(f, r.slope_deg)
+            .with_context(|| format!("{}: line {}", table.path.display(), r.line))?;
         let name = names.get(p.class).map_or("", String::as_str);
-        writeln!(out, "{},{},{},{},{:.6},{:.4},{:.4},{:.4}", r.line, r.run, p.class, name, p.class_prob, p.slip_pct, p.slip_mean_pct, p.slip_std_pct)?;
+        writeln!(
+            out,
+            "{},{},{},{},{:.6},{:.4},{:.4},{:.4}",
+            r.line, r.run, p.class, name, p.class_prob, p.slip_pct, p.slip_mean_pct, p.slip_std_pct
+        )?;
     }
     out.flush()?;
     Ok(())

@@ -62,11 +62,15 @@ const TRUTH_GRID: &str = "/sim/truth/grid";
 /// Loads params from a file plus overrides (shared with the bench).
 pub fn load_params(path: Option<&Path>, overrides: &[String]) -> anyhow::Result<Params> {
     let mut p = match path {
-        Some(p) => Params::from_ros_yaml_file(p).with_context(|| format!("reading params {}", p.display()))?,
+        Some(p) => Params::from_ros_yaml_file(p)
+            .with_context(|| format!("reading params {}", p.display()))?,
         None => Params::default(),
     };
     for o in overrides {
-        let (k, v) = o.split_once(":=").or_else(|| o.split_once('=')).with_context(|| format!("override `{o}`: expected name:=value"))?;
+        let (k, v) = o
+            .split_once(":=")
+            .or_else(|| o.split_once('='))
+            .with_context(|| format!("override `{o}`: expected name:=value"))?;
         p.set(k.trim(), v.trim())?;
     }
     p.check()?;
@@ -112,8 +116,10 @@ pub fn run_bag(
     let bar = if progress && total > 0 {
         let b = indicatif::ProgressBar::new(total);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} msgs ({per_sec}, eta {eta})")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {pos}/{len} msgs ({per_sec}, eta {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         Some(b)
     } else {
@@ -125,7 +131,10 @@ pub fn run_bag(
     let mut t0_bag: Option<u64> = None;
     let mut last_bag = 0u64;
     let params = pipeline.params().clone();
-    let mut emit = |outs: Vec<Output>, run: &mut ReplayRun, writer: &mut Option<&mut BagWriter>| -> anyhow::Result<()> {
+    let mut emit = |outs: Vec<Output>,
+                    run: &mut ReplayRun,
+                    writer: &mut Option<&mut BagWriter>|
+     -> anyhow::Result<()> {
         for o in outs {
             run.n_outputs += 1;
             match &o.message {
@@ -136,8 +145,17 @@ pub fn run_bag(
             }
             if let Some(w) = writer.as_deref_mut() {
                 if !topics_added.contains_key(&o.topic) {
-                    let qos = if o.message.latched() { QosProfile::latched() } else { QosProfile::default() };
-                    w.add_topic_raw(&o.topic, o.message.type_name(), o.message.schema_text(), qos)?;
+                    let qos = if o.message.latched() {
+                        QosProfile::latched()
+                    } else {
+                        QosProfile::default()
+                    };
+                    w.add_topic_raw(
+                        &o.topic,
+                        o.message.type_name(),
+                        o.message.schema_text(),
+                        qos,
+                    )?;
                     topics_added.insert(o.topic.clone(), ());
                 }
                 let bytes = o.message.encode_cdr()?;
@@ -195,11 +213,18 @@ pub fn run_bag(
                 continue;
             }
         };
-        let is_frame = matches!(input, Input::LeftImage(_) | Input::RightImage(_) | Input::Disparity(_));
+        let is_frame = matches!(
+            input,
+            Input::LeftImage(_) | Input::RightImage(_) | Input::Disparity(_)
+        );
         let t_msg = Instant::now();
         let outs = pipeline.handle(input, t as i64);
         let ms = t_msg.elapsed().as_secs_f64() * 1e3;
-        if is_frame && outs.iter().any(|o| matches!(o.message, OutputMsg::Costmap(_))) {
+        if is_frame
+            && outs
+                .iter()
+                .any(|o| matches!(o.message, OutputMsg::Costmap(_)))
+        {
             run.frame_ms.push(ms);
         }
         emit(outs, &mut run, &mut writer)?;
@@ -210,7 +235,9 @@ pub fn run_bag(
         b.finish_and_clear();
     }
     run.wall_s = t_wall.elapsed().as_secs_f64();
-    run.bag_s = t0_bag.map(|t0| last_bag.saturating_sub(t0) as f64 * 1e-9).unwrap_or(0.0);
+    run.bag_s = t0_bag
+        .map(|t0| last_bag.saturating_sub(t0) as f64 * 1e-9)
+        .unwrap_or(0.0);
     Ok(run)
 }
 
@@ -218,16 +245,28 @@ pub fn run_bag(
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut params = load_params(args.params.as_deref(), &args.overrides)?;
     params.deterministic_training = true;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let data_dir = args.data_dir.clone().unwrap_or_else(|| args.out.join("data"));
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let data_dir = args
+        .data_dir
+        .clone()
+        .unwrap_or_else(|| args.out.join("data"));
     let mut pipeline = Pipeline::new(params.clone(), &data_dir).context("starting the pipeline")?;
     let n_reloaded = pipeline.samples().len();
     let out_bag = args.out.join("outputs.mcap");
     if out_bag.exists() {
-        std::fs::remove_file(&out_bag).with_context(|| format!("removing old {}", out_bag.display()))?;
+        std::fs::remove_file(&out_bag)
+            .with_context(|| format!("removing old {}", out_bag.display()))?;
     }
     let mut writer = BagWriter::create(&out_bag, WriterOptions::default())?;
-    let run = run_bag(&args.bag, &mut pipeline, Some(&mut writer), args.realtime_factor, args.max_seconds, !args.quiet)?;
+    let run = run_bag(
+        &args.bag,
+        &mut pipeline,
+        Some(&mut writer),
+        args.realtime_factor,
+        args.max_seconds,
+        !args.quiet,
+    )?;
     writer.finish()?;
     let report = build_report(&params, &pipeline, &run, n_reloaded, !args.no_timing);
     let text = serde_json::to_string_pretty(&report)? + "\n";
@@ -252,12 +291,18 @@ fn round(x: f64, digits: i32) -> f64 {
 fn match_truth<'a>(s: &SlipSample, truth: &'a [SlipSample]) -> Option<&'a SlipSample> {
     let mid = (s.traverse_start_stamp.to_nanos() + s.traverse_end_stamp.to_nanos()) / 2;
     let i = truth.partition_point(|t| t.traverse_end_stamp.to_nanos() < mid);
-    truth.get(i).filter(|t| t.traverse_start_stamp.to_nanos() <= mid)
+    truth
+        .get(i)
+        .filter(|t| t.traverse_start_stamp.to_nanos() <= mid)
 }
 
 /// Scores the three scenarios on the samples: train on the first half (stamp order), test on
 /// the cells traversed later; labels and true slip from the simulator.
-pub fn scenarios(params: &Params, samples: &[SlipSample], truth: &[SlipSample]) -> Option<serde_json::Value> {
+pub fn scenarios(
+    params: &Params,
+    samples: &[SlipSample],
+    truth: &[SlipSample],
+) -> Option<serde_json::Value> {
     let mut rows = Vec::new();
     for s in samples {
         let t = match_truth(s, truth)?;
@@ -271,8 +316,17 @@ pub fn scenarios(params: &Params, samples: &[SlipSample], truth: &[SlipSample]) 
     let d = rows[0].0.features.len();
     let split = rows.len() / 2;
     let build = |r: &[(&SlipSample, usize, f64)]| -> Option<SlipDataset> {
-        let feats: Vec<f64> = r.iter().flat_map(|x| x.0.features.iter().copied()).collect();
-        let ds = SlipDataset::new(d, feats, r.iter().map(|x| x.0.slope_deg).collect(), r.iter().map(|x| x.0.slip_pct).collect()).ok()?;
+        let feats: Vec<f64> = r
+            .iter()
+            .flat_map(|x| x.0.features.iter().copied())
+            .collect();
+        let ds = SlipDataset::new(
+            d,
+            feats,
+            r.iter().map(|x| x.0.slope_deg).collect(),
+            r.iter().map(|x| x.0.slip_pct).collect(),
+        )
+        .ok()?;
         ds.with_labels(r.iter().map(|x| x.1).collect()).ok()
     };
     let train = build(&rows[..split])?;
@@ -327,7 +381,13 @@ fn percentile(v: &[f64], q: f64) -> Option<f64> {
 }
 
 /// report.json.
-pub fn build_report(params: &Params, pipeline: &Pipeline, run: &ReplayRun, n_reloaded: usize, timing: bool) -> serde_json::Value {
+pub fn build_report(
+    params: &Params,
+    pipeline: &Pipeline,
+    run: &ReplayRun,
+    n_reloaded: usize,
+    timing: bool,
+) -> serde_json::Value {
     let mut slope_err = Vec::new();
     let mut slip_err = Vec::new();
     for s in &run.samples {
@@ -337,15 +397,19 @@ pub fn build_report(params: &Params, pipeline: &Pipeline, run: &ReplayRun, n_rel
         }
     }
     let all: Vec<SlipSample> = pipeline.samples().to_vec();
-    let sc = if run.truth_samples.is_empty() { None } else { scenarios(params, &run.samples, &run.truth_samples) };
-    let gap = sc.as_ref().and_then(|v| {
+    let sc = if run.truth_samples.is_empty() {
+        None
+    } else {
+        scenarios(params, &run.samples, &run.truth_samples)
+    };
+    let gap = sc.as_ref().map(|v| {
         let g = |k: &str| -> Option<f64> {
             let u = v.get("unsupervised")?.get(k)?.as_f64()?;
             let a = v.get("automatic")?.get(k)?.as_f64()?;
             let s = v.get("supervised")?.get(k)?.as_f64()?;
             ((u - s).abs() > 1e-9).then(|| round(100.0 * (u - a) / (u - s), 2))
         };
-        Some(json!({"slip_mae": g("slip_mae_pct"), "class_error": g("class_error_pct")}))
+        json!({"slip_mae": g("slip_mae_pct"), "class_error": g("class_error_pct")})
     });
     let st = pipeline.status();
     let rt = (run.wall_s > 0.0).then(|| round(run.bag_s / run.wall_s, 2));
@@ -379,14 +443,32 @@ pub fn build_report(params: &Params, pipeline: &Pipeline, run: &ReplayRun, n_rel
 }
 
 fn print_summary(r: &serde_json::Value) {
-    let f = |v: &serde_json::Value| v.as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "n/a".into());
-    println!("samples: {}  frames: {}  models: {}", r["samples"], r["frames"], r["models"]);
-    println!("slope RMS: {} deg   slip measurement RMS: {} %", f(&r["slope_rms_deg"]), f(&r["slip_measurement_rms_pct"]));
+    let f = |v: &serde_json::Value| {
+        v.as_f64()
+            .map(|x| format!("{x:.2}"))
+            .unwrap_or_else(|| "n/a".into())
+    };
+    println!(
+        "samples: {}  frames: {}  models: {}",
+        r["samples"], r["frames"], r["models"]
+    );
+    println!(
+        "slope RMS: {} deg   slip measurement RMS: {} %",
+        f(&r["slope_rms_deg"]),
+        f(&r["slip_measurement_rms_pct"])
+    );
     if let Some(sc) = r["scenarios"].as_object() {
         for (k, v) in sc {
-            println!("  {k:<13} class error {:>6} %   slip MAE {:>6} %", f(&v["class_error_pct"]), f(&v["slip_mae_pct"]));
+            println!(
+                "  {k:<13} class error {:>6} %   slip MAE {:>6} %",
+                f(&v["class_error_pct"]),
+                f(&v["slip_mae_pct"])
+            );
         }
-        println!("gap closed (slip MAE): {} %", f(&r["gap_closed_pct"]["slip_mae"]));
+        println!(
+            "gap closed (slip MAE): {} %",
+            f(&r["gap_closed_pct"]["slip_mae"])
+        );
     }
     println!(
         "speed: {}x real time, frame median {} ms, p99 {} ms",

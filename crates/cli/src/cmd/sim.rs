@@ -21,8 +21,8 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Output bag folder (rosbag2 layout), or a single file ending in .mcap.
-    #[arg(long)]
-    pub out: PathBuf,
+    #[arg(long, required_unless_present = "publish")]
+    pub out: Option<PathBuf>,
     /// Chunk compression: none, lz4 or zstd.
     #[arg(long, default_value = "zstd")]
     pub compression: Compression,
@@ -38,6 +38,15 @@ pub struct Args {
     /// Do not render or write stereo images (odometry, IMU and truth only).
     #[arg(long)]
     pub no_images: bool,
+    /// Publish the simulation live over DDS (ROS_DOMAIN_ID, ROS_LOCALHOST_ONLY) instead of writing a bag.
+    #[arg(long)]
+    pub publish: bool,
+    /// With --publish: speed as a multiple of real time.
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// With --publish: wait up to this long (s) for subscribers before starting.
+    #[arg(long, default_value_t = 10.0)]
+    pub wait_s: f64,
 }
 
 /// Runs `slipmap sim`.
@@ -61,7 +70,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.no_images {
         cam.enabled = false;
     }
-    let mut sim = Simulator::new(world.clone(), params, args.seed).context("configuring the simulator")?;
+    let mut sim =
+        Simulator::new(world.clone(), params, args.seed).context("configuring the simulator")?;
+    if args.publish {
+        return crate::cmd::play::publish_sim(sim, args.rate, args.wait_s);
+    }
+    let out = args
+        .out
+        .clone()
+        .context("--out is required unless --publish")?;
     let bar = indicatif::ProgressBar::with_draw_target(
         Some(sim.n_ticks()),
         indicatif::ProgressDrawTarget::stderr(),
@@ -75,10 +92,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     bar.set_message(world.config.name.clone());
     let options = WriterOptions::default().compression(args.compression);
-    let summary = slipmap_sim::bag::write_bag(&mut sim, &args.out, options, |done, _| {
-        bar.set_position(done)
-    })
-    .with_context(|| format!("writing bag {}", args.out.display()))?;
+    let summary =
+        slipmap_sim::bag::write_bag(&mut sim, &out, options, |done, _| bar.set_position(done))
+            .with_context(|| format!("writing bag {}", out.display()))?;
     bar.finish_and_clear();
     let secs = started.elapsed().as_secs_f64();
     eprintln!(

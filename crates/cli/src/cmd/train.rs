@@ -45,14 +45,34 @@ pub struct Args {
 /// Runs `slipmap train`.
 pub fn run(args: Args) -> Result<()> {
     let table = SampleTable::read(&args.table)?;
-    let scenario: Scenario = args.scenario.parse().map_err(|e| anyhow!("--scenario: {e}"))?;
-    let want = args.split.as_deref().map(|s| if s == "train" { Split::Train } else { Split::Test });
+    let scenario: Scenario = args
+        .scenario
+        .parse()
+        .map_err(|e| anyhow!("--scenario: {e}"))?;
+    let want = args.split.as_deref().map(|s| {
+        if s == "train" {
+            Split::Train
+        } else {
+            Split::Test
+        }
+    });
     if want.is_some() && !table.has_split {
-        bail!("{}: line 1, column `split`: --split needs a split column", table.path.display());
+        bail!(
+            "{}: line 1, column `split`: --split needs a split column",
+            table.path.display()
+        );
     }
-    let rows: Vec<&SampleRow> = table.rows.iter().filter(|r| want.is_none() || r.split == want).collect();
+    let rows: Vec<&SampleRow> = table
+        .rows
+        .iter()
+        .filter(|r| want.is_none() || r.split == want)
+        .collect();
     if rows.is_empty() {
-        bail!("{}: line 1, column `split`: no `{}` rows (empty split)", table.path.display(), args.split.as_deref().unwrap_or("any"));
+        bail!(
+            "{}: line 1, column `split`: no `{}` rows (empty split)",
+            table.path.display(),
+            args.split.as_deref().unwrap_or("any")
+        );
     }
     let n_labels = table.label_names.len();
     let classes: ClassCount = match &args.classes {
@@ -62,32 +82,48 @@ pub fn run(args: Args) -> Result<()> {
     };
     if let ClassCount::Fixed(k) = classes {
         if rows.len() < k {
-            bail!("{}: line {}: {} rows, fewer than {k} classes", table.path.display(), rows[rows.len() - 1].line, rows.len());
+            bail!(
+                "{}: line {}: {} rows, fewer than {k} classes",
+                table.path.display(),
+                rows[rows.len() - 1].line,
+                rows.len()
+            );
         }
     }
     if scenario == Scenario::Supervised {
         if let Some(r) = rows.iter().find(|r| r.label.is_none()) {
-            bail!("{}: line {}, column `label`: the supervised scenario needs a label on every row", table.path.display(), r.line);
+            bail!(
+                "{}: line {}, column `label`: the supervised scenario needs a label on every row",
+                table.path.display(),
+                r.line
+            );
         }
     }
     let (feats, _, spec) = featurize(args.features, &table, &rows, &[])?;
     let ds = table.dataset(&rows, &feats)?;
     let params = SlipEm::params(3)
-        .classes(if scenario == Scenario::Supervised { ClassCount::Fixed(n_labels.max(1)) } else { classes })
+        .classes(if scenario == Scenario::Supervised {
+            ClassCount::Fixed(n_labels.max(1))
+        } else {
+            classes
+        })
         .scenario(scenario)
         .n_restarts(args.restarts)
         .seed(args.seed)
         .nonneg(args.nonneg)
         .outlier(args.outlier == "on")
         .feature_spec(Some(spec));
-    let mut model = params.fit(&ds).with_context(|| format!("training on {}", table.path.display()))?;
+    let mut model = params
+        .fit(&ds)
+        .with_context(|| format!("training on {}", table.path.display()))?;
     if scenario == Scenario::Supervised {
         model.summary_mut().class_names = table.label_names.clone();
     }
     let text = model.to_json()?;
     let tmp = args.out.with_extension("json.tmp");
     std::fs::write(&tmp, text + "\n").with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, &args.out).with_context(|| format!("renaming {} to {}", tmp.display(), args.out.display()))?;
+    std::fs::rename(&tmp, &args.out)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), args.out.display()))?;
     let s = model.summary();
     println!(
         "trained {} classes ({} scenario) on {} samples: log-likelihood {:.2}, {} iterations (restart {} of {}); wrote {}",
@@ -101,8 +137,17 @@ pub fn run(args: Args) -> Result<()> {
         args.out.display()
     );
     for (j, c) in model.classes().iter().enumerate() {
-        let curve: Vec<String> = [0.0, 10.0, 20.0].iter().map(|y| format!("{:.1}", model.slip_curve_pct(j, *y))).collect();
-        println!("  class {j}: prior {:.3}, mean {:?}, slip at 0/10/20 deg = {} %, sigma {:.2} %", c.prior, c.mean, curve.join("/"), c.slip_var_pct2.sqrt());
+        let curve: Vec<String> = [0.0, 10.0, 20.0]
+            .iter()
+            .map(|y| format!("{:.1}", model.slip_curve_pct(j, *y)))
+            .collect();
+        println!(
+            "  class {j}: prior {:.3}, mean {:?}, slip at 0/10/20 deg = {} %, sigma {:.2} %",
+            c.prior,
+            c.mean,
+            curve.join("/"),
+            c.slip_var_pct2.sqrt()
+        );
     }
     Ok(())
 }

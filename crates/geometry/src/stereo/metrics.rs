@@ -58,12 +58,22 @@ pub fn evaluate(estimate: &DisparityMap, ground_truth: &DisparityMap) -> Result<
         b2 += usize::from(err > 2.0);
         b4 += usize::from(err > 4.0);
     }
-    let pct = |k: usize| if n_gt == 0 { 0.0 } else { 100.0 * k as f64 / n_gt as f64 };
+    let pct = |k: usize| {
+        if n_gt == 0 {
+            0.0
+        } else {
+            100.0 * k as f64 / n_gt as f64
+        }
+    };
     Ok(StereoMetrics {
         bad_1_pct: pct(b1),
         bad_2_pct: pct(b2),
         bad_4_pct: pct(b4),
-        avg_err_px: if n_valid == 0 { f64::NAN } else { sum_err / n_valid as f64 },
+        avg_err_px: if n_valid == 0 {
+            f64::NAN
+        } else {
+            sum_err / n_valid as f64
+        },
         density_pct: pct(n_valid),
         n_gt,
     })

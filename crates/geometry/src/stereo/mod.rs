@@ -46,14 +46,31 @@ impl PixelEncoding {
 }
 
 /// Converts a raw buffer (rows `step` bytes apart) to an 8-bit grey image (BT.601 luma for colour).
-pub fn gray_from_bytes(data: &[u8], width: u32, height: u32, step: usize, encoding: PixelEncoding) -> Result<GrayImage> {
+pub fn gray_from_bytes(
+    data: &[u8],
+    width: u32,
+    height: u32,
+    step: usize,
+    encoding: PixelEncoding,
+) -> Result<GrayImage> {
     let bpp = encoding.bytes_per_pixel();
     let w = width as usize;
     let h = height as usize;
     let row_bytes = w * bpp;
-    let needed = if h == 0 { 0 } else { step * (h - 1) + row_bytes };
+    let needed = if h == 0 {
+        0
+    } else {
+        step * (h - 1) + row_bytes
+    };
     if step < row_bytes || data.len() < needed || w == 0 || h == 0 {
-        return Err(GeometryError::BufferSize { got: data.len(), needed, width, height, step, encoding: encoding.name() });
+        return Err(GeometryError::BufferSize {
+            got: data.len(),
+            needed,
+            width,
+            height,
+            step,
+            encoding: encoding.name(),
+        });
     }
     let mut out = vec![0u8; w * h];
     for (y, out_row) in out.chunks_exact_mut(w).enumerate() {
@@ -61,9 +78,14 @@ pub fn gray_from_bytes(data: &[u8], width: u32, height: u32, step: usize, encodi
         match encoding {
             PixelEncoding::Mono8 => out_row.copy_from_slice(row),
             PixelEncoding::Rgb8 | PixelEncoding::Bgr8 => {
-                let (ri, bi) = if encoding == PixelEncoding::Rgb8 { (0, 2) } else { (2, 0) };
+                let (ri, bi) = if encoding == PixelEncoding::Rgb8 {
+                    (0, 2)
+                } else {
+                    (2, 0)
+                };
                 for (o, px) in out_row.iter_mut().zip(row.chunks_exact(3)) {
-                    let l = 77 * u32::from(px[ri]) + 150 * u32::from(px[1]) + 29 * u32::from(px[bi]);
+                    let l =
+                        77 * u32::from(px[ri]) + 150 * u32::from(px[1]) + 29 * u32::from(px[bi]);
                     *o = ((l + 128) >> 8) as u8;
                 }
             }
@@ -90,20 +112,33 @@ pub struct DisparityMap {
 impl DisparityMap {
     /// A map with every pixel invalid.
     pub fn invalid(width: usize, height: usize) -> Self {
-        Self { width, height, data: vec![f32::NAN; width * height] }
+        Self {
+            width,
+            height,
+            data: vec![f32::NAN; width * height],
+        }
     }
 
     /// Wraps row-major disparities (px); non-finite or negative values become invalid.
     pub fn from_vec(width: usize, height: usize, mut data: Vec<f32>) -> Result<Self> {
         if data.len() != width * height {
-            return Err(GeometryError::MapSizeMismatch { a_w: width, a_h: height, b_w: data.len(), b_h: 1 });
+            return Err(GeometryError::MapSizeMismatch {
+                a_w: width,
+                a_h: height,
+                b_w: data.len(),
+                b_h: 1,
+            });
         }
         for d in &mut data {
             if !(d.is_finite() && *d >= 0.0) {
                 *d = f32::NAN;
             }
         }
-        Ok(Self { width, height, data })
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
     }
 
     /// Width (px).
@@ -148,7 +183,13 @@ impl DisparityMap {
         let buf: Vec<u16> = self
             .data
             .iter()
-            .map(|d| if d.is_finite() { (d * 256.0).round().clamp(1.0, 65535.0) as u16 } else { 0 })
+            .map(|d| {
+                if d.is_finite() {
+                    (d * 256.0).round().clamp(1.0, 65535.0) as u16
+                } else {
+                    0
+                }
+            })
             .collect();
         image::ImageBuffer::from_raw(self.width as u32, self.height as u32, buf)
             .unwrap_or_else(|| image::ImageBuffer::new(self.width as u32, self.height as u32))
@@ -156,11 +197,21 @@ impl DisparityMap {
 
     /// 8-bit preview: disparity scaled so `max_disparity_px` is white, invalid black.
     pub fn to_preview(&self, max_disparity_px: f32) -> GrayImage {
-        let s = if max_disparity_px > 0.0 { 255.0 / max_disparity_px } else { 1.0 };
+        let s = if max_disparity_px > 0.0 {
+            255.0 / max_disparity_px
+        } else {
+            1.0
+        };
         let buf: Vec<u8> = self
             .data
             .iter()
-            .map(|d| if d.is_finite() { (d * s).round().clamp(1.0, 255.0) as u8 } else { 0 })
+            .map(|d| {
+                if d.is_finite() {
+                    (d * s).round().clamp(1.0, 255.0) as u8
+                } else {
+                    0
+                }
+            })
             .collect();
         GrayImage::from_raw(self.width as u32, self.height as u32, buf)
             .unwrap_or_else(|| GrayImage::new(self.width as u32, self.height as u32))
@@ -179,7 +230,12 @@ mod tests {
         assert_eq!(g.as_raw(), &vec![77, 29]);
         assert_eq!(b.as_raw(), &vec![29, 77]);
         let mono = [1u8, 2, 9, 3, 4, 9];
-        assert_eq!(gray_from_bytes(&mono, 2, 2, 3, PixelEncoding::Mono8).unwrap().as_raw(), &vec![1, 2, 3, 4]);
+        assert_eq!(
+            gray_from_bytes(&mono, 2, 2, 3, PixelEncoding::Mono8)
+                .unwrap()
+                .as_raw(),
+            &vec![1, 2, 3, 4]
+        );
         assert!(gray_from_bytes(&mono, 3, 3, 3, PixelEncoding::Mono8).is_err());
         assert!(gray_from_bytes(&mono, 2, 2, 1, PixelEncoding::Mono8).is_err());
     }

@@ -29,7 +29,8 @@ fn token(bytes: &[u8], pos: &mut usize) -> Result<String> {
     if start == *pos {
         return Err(GeometryError::Pfm("truncated header".into()));
     }
-    String::from_utf8(bytes[start..*pos].to_vec()).map_err(|_| GeometryError::Pfm("header is not ASCII".into()))
+    String::from_utf8(bytes[start..*pos].to_vec())
+        .map_err(|_| GeometryError::Pfm("header is not ASCII".into()))
 }
 
 /// Decodes PFM bytes.
@@ -39,7 +40,11 @@ pub fn decode(bytes: &[u8]) -> Result<Pfm> {
     let channels = match magic.as_str() {
         "Pf" => 1,
         "PF" => 3,
-        m => return Err(GeometryError::Pfm(format!("bad magic `{m}`, expected `Pf` or `PF`"))),
+        m => {
+            return Err(GeometryError::Pfm(format!(
+                "bad magic `{m}`, expected `Pf` or `PF`"
+            )))
+        }
     };
     let parse_dim = |s: String| -> Result<usize> {
         s.parse::<usize>()
@@ -61,25 +66,43 @@ pub fn decode(bytes: &[u8]) -> Result<Pfm> {
     let need = n * 4;
     let body = bytes.get(pos..).unwrap_or(&[]);
     if body.len() < need {
-        return Err(GeometryError::Pfm(format!("truncated data: {} bytes, need {need}", body.len())));
+        return Err(GeometryError::Pfm(format!(
+            "truncated data: {} bytes, need {need}",
+            body.len()
+        )));
     }
     let little = scale < 0.0;
     let row_len = width * channels;
     let mut data = vec![0f32; n];
     for (file_row, chunk) in body[..need].chunks_exact(row_len * 4).enumerate() {
         let y = height - 1 - file_row;
-        for (o, b) in data[y * row_len..(y + 1) * row_len].iter_mut().zip(chunk.chunks_exact(4)) {
+        for (o, b) in data[y * row_len..(y + 1) * row_len]
+            .iter_mut()
+            .zip(chunk.chunks_exact(4))
+        {
             let arr = [b[0], b[1], b[2], b[3]];
-            *o = if little { f32::from_le_bytes(arr) } else { f32::from_be_bytes(arr) };
+            *o = if little {
+                f32::from_le_bytes(arr)
+            } else {
+                f32::from_be_bytes(arr)
+            };
         }
     }
-    Ok(Pfm { width, height, channels, data })
+    Ok(Pfm {
+        width,
+        height,
+        channels,
+        data,
+    })
 }
 
 /// Encodes a grey float map (rows top-to-bottom) as little-endian PFM (scale -1).
 pub fn encode(width: usize, height: usize, data_top_to_bottom: &[f32]) -> Result<Vec<u8>> {
     if data_top_to_bottom.len() != width * height {
-        return Err(GeometryError::Pfm(format!("{} samples for {width}x{height}", data_top_to_bottom.len())));
+        return Err(GeometryError::Pfm(format!(
+            "{} samples for {width}x{height}",
+            data_top_to_bottom.len()
+        )));
     }
     let mut out = format!("Pf\n{width} {height}\n-1\n").into_bytes();
     out.reserve(width * height * 4);
@@ -95,14 +118,20 @@ pub fn encode(width: usize, height: usize, data_top_to_bottom: &[f32]) -> Result
 pub fn decode_disparity(bytes: &[u8]) -> Result<DisparityMap> {
     let p = decode(bytes)?;
     if p.channels != 1 {
-        return Err(GeometryError::Pfm("disparity PFM must have one channel (`Pf`)".into()));
+        return Err(GeometryError::Pfm(
+            "disparity PFM must have one channel (`Pf`)".into(),
+        ));
     }
     DisparityMap::from_vec(p.width, p.height, p.data)
 }
 
 /// Encodes a disparity map as PFM with `inf` for invalid pixels (Middlebury convention).
 pub fn encode_disparity(map: &DisparityMap) -> Result<Vec<u8>> {
-    let data: Vec<f32> = map.as_slice().iter().map(|d| if d.is_finite() { *d } else { f32::INFINITY }).collect();
+    let data: Vec<f32> = map
+        .as_slice()
+        .iter()
+        .map(|d| if d.is_finite() { *d } else { f32::INFINITY })
+        .collect();
     encode(map.width(), map.height(), &data)
 }
 
@@ -116,7 +145,10 @@ mod tests {
         let bytes = encode(3, 2, &data).unwrap();
         // The first stored row is the bottom row.
         let hdr = b"Pf\n3 2\n-1\n".len();
-        assert_eq!(f32::from_le_bytes(bytes[hdr..hdr + 4].try_into().unwrap()), 4.0);
+        assert_eq!(
+            f32::from_le_bytes(bytes[hdr..hdr + 4].try_into().unwrap()),
+            4.0
+        );
         let p = decode(&bytes).unwrap();
         assert_eq!((p.width, p.height, p.channels), (3, 2, 1));
         assert_eq!(p.data[..5], data[..5]);

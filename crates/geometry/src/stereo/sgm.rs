@@ -50,7 +50,7 @@ impl Default for SgmParams {
             num_disparities: 64,
             census_width: 9,
             census_height: 7,
-            paths: 8,
+            paths: 4,
             p1: 10,
             p2: 120,
             uniqueness_pct: 5,
@@ -90,7 +90,10 @@ impl SgmParams {
             self.num_disparities as f64,
             "in [2, 256]",
         )?;
-        for (field, v) in [("census_width", self.census_width), ("census_height", self.census_height)] {
+        for (field, v) in [
+            ("census_width", self.census_width),
+            ("census_height", self.census_height),
+        ] {
             check_param(v % 2 == 1 && v >= 3, field, v as f64, "odd and >= 3")?;
         }
         check_param(
@@ -99,10 +102,25 @@ impl SgmParams {
             self.census_width as f64,
             "such that census_width * census_height - 1 <= 64 bits",
         )?;
-        check_param(self.paths == 4 || self.paths == 8, "paths", self.paths as f64, "4 or 8")?;
+        check_param(
+            self.paths == 4 || self.paths == 8,
+            "paths",
+            self.paths as f64,
+            "4 or 8",
+        )?;
         check_param(self.p1 >= 1, "p1", f64::from(self.p1), ">= 1")?;
-        check_param(self.p2 > self.p1 && self.p2 <= 1000, "p2", f64::from(self.p2), "> p1 and <= 1000")?;
-        check_param(self.uniqueness_pct < 100, "uniqueness_pct", f64::from(self.uniqueness_pct), "< 100")?;
+        check_param(
+            self.p2 > self.p1 && self.p2 <= 1000,
+            "p2",
+            f64::from(self.p2),
+            "> p1 and <= 1000",
+        )?;
+        check_param(
+            self.uniqueness_pct < 100,
+            "uniqueness_pct",
+            f64::from(self.uniqueness_pct),
+            "< 100",
+        )?;
         check_param(
             self.speckle_range_px.is_finite() && self.speckle_range_px >= 0.0,
             "speckle_range_px",
@@ -137,6 +155,59 @@ pub struct SgmMatcher {
     agg_bwd: Vec<i16>,
     labels: Vec<u32>,
     stack: Vec<usize>,
+    isa: Isa,
+}
+
+/// Instruction set the kernels run with, chosen once at run time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Isa {
+    /// Portable code (SSE2 on x86-64).
+    Baseline,
+    /// AVX2 + POPCNT kernels; only ever set after run-time detection of both features.
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+}
+
+impl Isa {
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("popcnt") {
+            return Isa::Avx2;
+        }
+        Isa::Baseline
+    }
+}
+
+/// Defines `$name(isa, args..)` running the `#[inline(always)]` body `$body` compiled either for
+/// the baseline target or, when `isa` is [`Isa::Avx2`], with AVX2 + POPCNT enabled (same integer
+/// arithmetic, so the results are identical).
+macro_rules! multiversion {
+    ($name:ident, $avx2:ident, $body:ident, ($($arg:ident: $ty:ty),*)) => {
+        #[cfg(target_arch = "x86_64")]
+        #[allow(unsafe_code, clippy::too_many_arguments)]
+        #[target_feature(enable = "avx2,popcnt")]
+        unsafe fn $avx2($($arg: $ty),*) {
+            $body($($arg),*)
+        }
+
+        #[allow(clippy::too_many_arguments)]
+        fn $name(isa: Isa, $($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if isa == Isa::Avx2 {
+                // SAFETY: `Isa::Avx2` is only produced by `Isa::detect`, after
+                // `is_x86_feature_detected!` confirmed that this CPU supports both "avx2" and
+                // "popcnt", the features enabled on the callee; the callee has no other
+                // preconditions (it is the safe body below compiled with those features).
+                #[allow(unsafe_code)]
+                unsafe {
+                    $avx2($($arg),*)
+                };
+                return;
+            }
+            let _ = isa;
+            $body($($arg),*)
+        }
+    };
 }
 
 impl SgmMatcher {
@@ -152,6 +223,7 @@ impl SgmMatcher {
             agg_bwd: Vec::new(),
             labels: Vec::new(),
             stack: Vec::new(),
+            isa: Isa::detect(),
         })
     }
 
@@ -183,21 +255,49 @@ impl SgmMatcher {
         }
         resize(&mut self.census_l, w * h, 0);
         resize(&mut self.census_r, w * h, 0);
+        let isa = self.isa;
         rayon::join(
-            || census(left, p.census_width, p.census_height, &mut self.census_l),
-            || census(right, p.census_width, p.census_height, &mut self.census_r),
+            || {
+                census(
+                    isa,
+                    left,
+                    p.census_width,
+                    p.census_height,
+                    &mut self.census_l,
+                )
+            },
+            || {
+                census(
+                    isa,
+                    right,
+                    p.census_width,
+                    p.census_height,
+                    &mut self.census_r,
+                )
+            },
         );
         resize(&mut self.cost, w * h * nd, 0);
-        cost_volume(&self.census_l, &self.census_r, w, nd, &mut self.cost);
+        cost_volume(isa, &self.census_l, &self.census_r, w, nd, &mut self.cost);
         resize(&mut self.agg_fwd, w * h * nd, 0);
         resize(&mut self.agg_bwd, w * h * nd, 0);
         let cost = &self.cost;
         let (fwd, bwd) = (&mut self.agg_fwd, &mut self.agg_bwd);
-        rayon::join(|| aggregate(cost, w, h, nd, &p, false, fwd), || aggregate(cost, w, h, nd, &p, true, bwd));
+        rayon::join(
+            || aggregate(isa, cost, w, h, nd, &p, false, fwd),
+            || aggregate(isa, cost, w, h, nd, &p, true, bwd),
+        );
         let mut disp = vec![f32::NAN; w * h];
-        select(&self.agg_fwd, &self.agg_bwd, w, nd, &p, &mut disp);
+        select(isa, &self.agg_fwd, &self.agg_bwd, w, nd, &p, &mut disp);
         if p.speckle_max_size_px > 0 {
-            filter_speckles(&mut disp, w, h, p.speckle_max_size_px, p.speckle_range_px, &mut self.labels, &mut self.stack);
+            filter_speckles(
+                &mut disp,
+                w,
+                h,
+                p.speckle_max_size_px,
+                p.speckle_range_px,
+                &mut self.labels,
+                &mut self.stack,
+            );
         }
         DisparityMap::from_vec(w, h, disp)
     }
@@ -211,7 +311,7 @@ fn resize<T: Copy>(v: &mut Vec<T>, n: usize, fill: T) {
 }
 
 /// Census transform: bit set when the neighbour is darker than the centre; borders replicate.
-fn census(img: &GrayImage, cw: usize, ch: usize, out: &mut [u64]) {
+fn census(isa: Isa, img: &GrayImage, cw: usize, ch: usize, out: &mut [u64]) {
     let (w, h) = (img.width() as usize, img.height() as usize);
     let rx = cw / 2;
     let ry = ch / 2;
@@ -232,30 +332,63 @@ fn census(img: &GrayImage, cw: usize, ch: usize, out: &mut [u64]) {
         .collect();
     out.par_chunks_mut(w).enumerate().for_each_init(
         || vec![0u8; w],
-        |byte, (y, orow)| {
-            orow.fill(0);
-            let centre = &padded[y * pw + rx..y * pw + rx + w];
-            // Eight comparisons at a time into a byte (16 lanes per SSE2 op), then into the u64.
-            for group in offsets.chunks(8) {
-                byte.fill(0);
-                for &(dy, dx) in group {
-                    let ys = (y + dy).saturating_sub(ry).min(h - 1);
-                    let nb = &padded[ys * pw + dx..ys * pw + dx + w];
-                    for ((b, c), n) in byte.iter_mut().zip(centre).zip(nb) {
-                        *b = (*b << 1) | u8::from(n < c);
-                    }
-                }
-                let shift = group.len() as u32;
-                for (o, b) in orow.iter_mut().zip(byte.iter()) {
-                    *o = (*o << shift) | u64::from(*b);
-                }
-            }
-        },
+        |byte, (y, orow)| census_row(isa, &padded, pw, h, y, rx, ry, &offsets, byte, orow),
     );
 }
 
+multiversion!(
+    census_row,
+    census_row_avx2,
+    census_row_impl,
+    (
+        padded: &[u8],
+        pw: usize,
+        h: usize,
+        y: usize,
+        rx: usize,
+        ry: usize,
+        offsets: &[(usize, usize)],
+        byte: &mut [u8],
+        orow: &mut [u64]
+    )
+);
+
+/// One census row; `padded` rows are `pw` wide with `rx` replicated pixels each side.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn census_row_impl(
+    padded: &[u8],
+    pw: usize,
+    h: usize,
+    y: usize,
+    rx: usize,
+    ry: usize,
+    offsets: &[(usize, usize)],
+    byte: &mut [u8],
+    orow: &mut [u64],
+) {
+    let w = orow.len();
+    orow.fill(0);
+    let centre = &padded[y * pw + rx..y * pw + rx + w];
+    // Eight comparisons at a time into a byte (16/32 lanes per SSE2/AVX2 op), then into the u64.
+    for group in offsets.chunks(8) {
+        byte.fill(0);
+        for &(dy, dx) in group {
+            let ys = (y + dy).saturating_sub(ry).min(h - 1);
+            let nb = &padded[ys * pw + dx..ys * pw + dx + w];
+            for ((b, c), n) in byte.iter_mut().zip(centre).zip(nb) {
+                *b = (*b << 1) | u8::from(n < c);
+            }
+        }
+        let shift = group.len() as u32;
+        for (o, b) in orow.iter_mut().zip(byte.iter()) {
+            *o = (*o << shift) | u64::from(*b);
+        }
+    }
+}
+
 /// Hamming cost volume `[y][x][d]`; right pixels left of the image are clamped to column 0.
-fn cost_volume(cl: &[u64], cr: &[u64], w: usize, nd: usize, cost: &mut [u8]) {
+fn cost_volume(isa: Isa, cl: &[u64], cr: &[u64], w: usize, nd: usize, cost: &mut [u8]) {
     cost.par_chunks_mut(w * nd).enumerate().for_each_init(
         || vec![0u64; w + nd],
         |rrev, (y, crow)| {
@@ -266,13 +399,20 @@ fn cost_volume(cl: &[u64], cr: &[u64], w: usize, nd: usize, cost: &mut [u8]) {
             for (i, v) in rrev.iter_mut().enumerate() {
                 *v = r[(w - 1).saturating_sub(i)];
             }
-            cost_row(l, rrev, w, nd, crow);
+            cost_row(isa, l, rrev, w, nd, crow);
         },
     );
 }
 
-#[inline(never)]
-fn cost_row(l: &[u64], rrev: &[u64], w: usize, nd: usize, crow: &mut [u8]) {
+multiversion!(
+    cost_row,
+    cost_row_avx2,
+    cost_row_impl,
+    (l: &[u64], rrev: &[u64], w: usize, nd: usize, crow: &mut [u8])
+);
+
+#[inline(always)]
+fn cost_row_impl(l: &[u64], rrev: &[u64], w: usize, nd: usize, crow: &mut [u8]) {
     for (x, out) in crow.chunks_exact_mut(nd).enumerate() {
         let c = l[x];
         let win = &rrev[w - 1 - x..w - 1 - x + nd];
@@ -301,7 +441,14 @@ fn init_path(c: &[u8], out: &mut [i16]) -> i16 {
 /// One SGM recurrence step over all disparities; `prev` is the padded previous array
 /// (`PAD` entries each side), `out` the nd new values. Returns the minimum of the new costs.
 #[inline(always)]
-fn step_path(c: &[u8], prev_padded: &[i16], prev_min: i16, p1: i16, p2: i16, out: &mut [i16]) -> i16 {
+fn step_path(
+    c: &[u8],
+    prev_padded: &[i16],
+    prev_min: i16,
+    p1: i16,
+    p2: i16,
+    out: &mut [i16],
+) -> i16 {
     let n = c.len();
     let big = prev_min + p2;
     let pl = &prev_padded[PAD - 1..PAD - 1 + n];
@@ -318,9 +465,33 @@ fn step_path(c: &[u8], prev_padded: &[i16], prev_min: i16, p1: i16, p2: i16, out
     m
 }
 
+multiversion!(
+    aggregate,
+    aggregate_avx2,
+    aggregate_impl,
+    (
+        cost: &[u8],
+        w: usize,
+        h: usize,
+        nd: usize,
+        p: &SgmParams,
+        backward: bool,
+        out: &mut [i16]
+    )
+);
+
 /// Aggregates the forward (rows top-down, left-to-right) or backward (bottom-up, right-to-left)
 /// path set into `out[y][x][d]`: horizontal, vertical and (with 8 paths) the two diagonals.
-fn aggregate(cost: &[u8], w: usize, h: usize, nd: usize, p: &SgmParams, backward: bool, out: &mut [i16]) {
+#[inline(always)]
+fn aggregate_impl(
+    cost: &[u8],
+    w: usize,
+    h: usize,
+    nd: usize,
+    p: &SgmParams,
+    backward: bool,
+    out: &mut [i16],
+) {
     let diag = p.paths == 8;
     let p1 = p.p1 as i16;
     let p2 = p.p2 as i16;
@@ -353,12 +524,23 @@ fn aggregate(cost: &[u8], w: usize, h: usize, nd: usize, p: &SgmParams, backward
             let inner = x * st + PAD..x * st + PAD + nd;
             // Horizontal path.
             let hc = &mut hcur[PAD..PAD + nd];
-            hmin = if j == 0 { init_path(c, hc) } else { step_path(c, &hprev, hmin, p1, p2, hc) };
+            hmin = if j == 0 {
+                init_path(c, hc)
+            } else {
+                step_path(c, &hprev, hmin, p1, p2, hc)
+            };
             // Vertical path.
             min_v_cur[x] = if first_row {
                 init_path(c, &mut cur_v[inner.clone()])
             } else {
-                step_path(c, &prev_v[x * st..(x + 1) * st], min_v[x], p1, p2, &mut cur_v[inner.clone()])
+                step_path(
+                    c,
+                    &prev_v[x * st..(x + 1) * st],
+                    min_v[x],
+                    p1,
+                    p2,
+                    &mut cur_v[inner.clone()],
+                )
             };
             let o = &mut orow[x * nd..(x + 1) * nd];
             let hv = &hcur[PAD..PAD + nd];
@@ -367,12 +549,26 @@ fn aggregate(cost: &[u8], w: usize, h: usize, nd: usize, p: &SgmParams, backward
                 min_a_cur[x] = if first_row || x == 0 {
                     init_path(c, &mut cur_a[inner.clone()])
                 } else {
-                    step_path(c, &prev_a[(x - 1) * st..x * st], min_a[x - 1], p1, p2, &mut cur_a[inner.clone()])
+                    step_path(
+                        c,
+                        &prev_a[(x - 1) * st..x * st],
+                        min_a[x - 1],
+                        p1,
+                        p2,
+                        &mut cur_a[inner.clone()],
+                    )
                 };
                 min_b_cur[x] = if first_row || x + 1 == w {
                     init_path(c, &mut cur_b[inner.clone()])
                 } else {
-                    step_path(c, &prev_b[(x + 1) * st..(x + 2) * st], min_b[x + 1], p1, p2, &mut cur_b[inner.clone()])
+                    step_path(
+                        c,
+                        &prev_b[(x + 1) * st..(x + 2) * st],
+                        min_b[x + 1],
+                        p1,
+                        p2,
+                        &mut cur_b[inner.clone()],
+                    )
                 };
                 let (ca, cb) = (&cur_a[inner.clone()], &cur_b[inner]);
                 for ((((oi, h), v), a), b) in o.iter_mut().zip(hv).zip(cv).zip(ca).zip(cb) {
@@ -397,7 +593,15 @@ fn aggregate(cost: &[u8], w: usize, h: usize, nd: usize, p: &SgmParams, backward
 }
 
 /// Winner-takes-all with uniqueness, sub-pixel parabola and left-right check, parallel over rows.
-fn select(fwd: &[i16], bwd: &[i16], w: usize, nd: usize, p: &SgmParams, disp: &mut [f32]) {
+fn select(
+    isa: Isa,
+    fwd: &[i16],
+    bwd: &[i16],
+    w: usize,
+    nd: usize,
+    p: &SgmParams,
+    disp: &mut [f32],
+) {
     disp.par_chunks_mut(w).enumerate().for_each_init(
         || SelectBufs {
             s: vec![0i16; nd],
@@ -408,7 +612,16 @@ fn select(fwd: &[i16], bwd: &[i16], w: usize, nd: usize, p: &SgmParams, disp: &m
         },
         |bufs, (y, drow)| {
             let base = y * w * nd;
-            select_row(&fwd[base..base + w * nd], &bwd[base..base + w * nd], w, nd, p, bufs, drow);
+            select_row(
+                isa,
+                &fwd[base..base + w * nd],
+                &bwd[base..base + w * nd],
+                w,
+                nd,
+                p,
+                bufs,
+                drow,
+            );
         },
     );
 }
@@ -455,9 +668,38 @@ fn update_right(rc: &mut [i16], rd: &mut [i16], s: &[i16], iota: &[i16]) {
     }
 }
 
-#[inline(never)]
-fn select_row(fwd: &[i16], bwd: &[i16], w: usize, nd: usize, p: &SgmParams, bufs: &mut SelectBufs, drow: &mut [f32]) {
-    let SelectBufs { s, rcost, rdisp, best, iota } = bufs;
+multiversion!(
+    select_row,
+    select_row_avx2,
+    select_row_impl,
+    (
+        fwd: &[i16],
+        bwd: &[i16],
+        w: usize,
+        nd: usize,
+        p: &SgmParams,
+        bufs: &mut SelectBufs,
+        drow: &mut [f32]
+    )
+);
+
+#[inline(always)]
+fn select_row_impl(
+    fwd: &[i16],
+    bwd: &[i16],
+    w: usize,
+    nd: usize,
+    p: &SgmParams,
+    bufs: &mut SelectBufs,
+    drow: &mut [f32],
+) {
+    let SelectBufs {
+        s,
+        rcost,
+        rdisp,
+        best,
+        iota,
+    } = bufs;
     // Right-image costs are indexed by q = w - 1 - xr (+ nd padding), so for left pixel x the
     // candidates k = 0..nd land on the contiguous range q = w - 1 - x + k.
     rcost.fill(i16::MAX);
@@ -489,8 +731,15 @@ fn select_row(fwd: &[i16], bwd: &[i16], w: usize, nd: usize, p: &SgmParams, bufs
             continue;
         }
         if p.uniqueness_pct > 0 {
-            let lo = s[..d.saturating_sub(1)].iter().copied().min().unwrap_or(i16::MAX);
-            let hi = s.get(d + 2..).and_then(|t| t.iter().copied().min()).unwrap_or(i16::MAX);
+            let lo = s[..d.saturating_sub(1)]
+                .iter()
+                .copied()
+                .min()
+                .unwrap_or(i16::MAX);
+            let hi = s
+                .get(d + 2..)
+                .and_then(|t| t.iter().copied().min())
+                .unwrap_or(i16::MAX);
             let second = i32::from(lo.min(hi));
             if second * (100 - p.uniqueness_pct as i32) < i32::from(min) * 100 {
                 continue;
@@ -523,7 +772,15 @@ fn select_row(fwd: &[i16], bwd: &[i16], w: usize, nd: usize, p: &SgmParams, bufs
 }
 
 /// Removes connected regions (4-neighbour, steps <= `range_px`) of at most `max_size` valid pixels.
-fn filter_speckles(disp: &mut [f32], w: usize, h: usize, max_size: usize, range_px: f32, labels: &mut Vec<u32>, stack: &mut Vec<usize>) {
+fn filter_speckles(
+    disp: &mut [f32],
+    w: usize,
+    h: usize,
+    max_size: usize,
+    range_px: f32,
+    labels: &mut Vec<u32>,
+    stack: &mut Vec<usize>,
+) {
     labels.clear();
     labels.resize(w * h, 0);
     let mut region = Vec::new();
@@ -596,6 +853,49 @@ mod tests {
     }
 
     #[test]
+    fn avx2_and_portable_kernels_give_identical_disparities() {
+        let (w, h) = (160u32, 60u32);
+        let mut st = 0x9e37_79b9u32;
+        let tex: Vec<u8> = (0..(w + 40) * h)
+            .map(|_| {
+                st ^= st << 13;
+                st ^= st >> 17;
+                st ^= st << 5;
+                (st >> 24) as u8
+            })
+            .collect();
+        // Disparity 7 on the left half, 13 on the right half (an occlusion edge in between).
+        let left = GrayImage::from_fn(w, h, |x, y| {
+            image::Luma([tex[(y * (w + 40) + x + 20) as usize]])
+        });
+        let right = GrayImage::from_fn(w, h, |x, y| {
+            let d = if x < w / 2 { 7 } else { 13 };
+            image::Luma([tex[(y * (w + 40) + x + 20 + d) as usize]])
+        });
+        for paths in [4, 8] {
+            let p = SgmParams::default().num_disparities(32).paths(paths);
+            let mut fast = SgmMatcher::new(p).unwrap();
+            let mut portable = SgmMatcher::new(p).unwrap();
+            portable.isa = Isa::Baseline;
+            let a = fast.compute(&left, &right).unwrap();
+            let b = portable.compute(&left, &right).unwrap();
+            let (da, db) = (a.as_slice(), b.as_slice());
+            assert_eq!(da.len(), db.len());
+            let mut valid = 0;
+            for (x, y) in da.iter().zip(db) {
+                assert_eq!(x.to_bits(), y.to_bits(), "paths {paths}: {x} vs {y}");
+                valid += usize::from(x.is_finite());
+            }
+            assert!(valid > da.len() / 2, "paths {paths}: only {valid} valid");
+            assert!((a.get(40, 30).unwrap() - 7.0).abs() < 0.5);
+        }
+        #[cfg(target_arch = "x86_64")]
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("popcnt") {
+            assert_eq!(Isa::detect(), Isa::Avx2);
+        }
+    }
+
+    #[test]
     fn speckles_removed() {
         let (w, h) = (10, 10);
         let mut d = vec![5.0f32; w * h];
@@ -611,18 +911,50 @@ mod tests {
     #[test]
     fn rejects_bad_params() {
         let p = SgmParams::default();
-        assert!(SgmParams { num_disparities: 1, ..p }.check().is_err());
-        assert!(SgmParams { census_width: 4, ..p }.check().is_err());
-        assert!(SgmParams { census_width: 11, census_height: 7, ..p }.check().is_err());
+        assert!(SgmParams {
+            num_disparities: 1,
+            ..p
+        }
+        .check()
+        .is_err());
+        assert!(SgmParams {
+            census_width: 4,
+            ..p
+        }
+        .check()
+        .is_err());
+        assert!(SgmParams {
+            census_width: 11,
+            census_height: 7,
+            ..p
+        }
+        .check()
+        .is_err());
         assert!(SgmParams { paths: 6, ..p }.check().is_err());
         assert!(SgmParams { p1: 0, ..p }.check().is_err());
         assert!(SgmParams { p2: 3, p1: 5, ..p }.check().is_err());
-        assert!(SgmParams { uniqueness_pct: 100, ..p }.check().is_err());
-        assert!(SgmParams { speckle_range_px: f32::NAN, ..p }.check().is_err());
+        assert!(SgmParams {
+            uniqueness_pct: 100,
+            ..p
+        }
+        .check()
+        .is_err());
+        assert!(SgmParams {
+            speckle_range_px: f32::NAN,
+            ..p
+        }
+        .check()
+        .is_err());
         assert!(p.check().is_ok());
         let mut m = SgmMatcher::new(p).unwrap();
         let small = GrayImage::new(40, 20);
-        assert!(matches!(m.compute(&small, &small), Err(GeometryError::ImageTooSmall { .. })));
-        assert!(matches!(m.compute(&small, &GrayImage::new(41, 20)), Err(GeometryError::SizeMismatch { .. })));
+        assert!(matches!(
+            m.compute(&small, &small),
+            Err(GeometryError::ImageTooSmall { .. })
+        ));
+        assert!(matches!(
+            m.compute(&small, &GrayImage::new(41, 20)),
+            Err(GeometryError::SizeMismatch { .. })
+        ));
     }
 }

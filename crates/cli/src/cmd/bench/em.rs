@@ -74,15 +74,32 @@ pub fn run(args: Args) -> Result<()> {
     if args.repeats == 0 {
         bail!("--repeats must be at least 1");
     }
-    let ref_dir = if args.no_python { None } else { find_ref_dir(args.ref_dir.as_deref()) };
+    let ref_dir = if args.no_python {
+        None
+    } else {
+        find_ref_dir(args.ref_dir.as_deref())
+    };
     let python_ok = ref_dir.is_some()
-        && Command::new(&args.python).args(["-c", "import numpy, scipy"]).output().map(|o| o.status.success()).unwrap_or(false);
+        && Command::new(&args.python)
+            .args(["-c", "import numpy, scipy"])
+            .output()
+            .map(|o| o.status.success())
+            .unwrap_or(false);
     if !args.no_python && !python_ok {
-        println!("python anchor unavailable ({} with numpy/scipy, ref dir {:?}): timing Rust only", args.python, ref_dir);
+        println!(
+            "python anchor unavailable ({} with numpy/scipy, ref dir {:?}): timing Rust only",
+            args.python, ref_dir
+        );
     }
     let tmp = tempfile_dir()?;
-    println!("automatic EM, K=3, d=2, 100 iterations, init = terciles of f0; rayon threads: {}", rayon::current_num_threads());
-    println!("{:>9} {:>12} {:>14} {:>12} {:>10} {:>12}", "N", "rust_s", "rust_1thr_s", "python_s", "ratio", "ratio_1thr");
+    println!(
+        "automatic EM, K=3, d=2, 100 iterations, init = terciles of f0; rayon threads: {}",
+        rayon::current_num_threads()
+    );
+    println!(
+        "{:>9} {:>12} {:>14} {:>12} {:>10} {:>12}",
+        "N", "rust_s", "rust_1thr_s", "python_s", "ratio", "ratio_1thr"
+    );
     for &n in &args.n {
         let (ds, py) = if python_ok {
             let dir = ref_dir.as_deref().unwrap_or(Path::new("."));
@@ -100,12 +117,22 @@ pub fn run(args: Args) -> Result<()> {
                 .output()
                 .with_context(|| format!("running {} time_em.py", args.python))?;
             if !out.status.success() {
-                bail!("time_em.py {n} failed: {}", String::from_utf8_lossy(&out.stderr));
+                bail!(
+                    "time_em.py {n} failed: {}",
+                    String::from_utf8_lossy(&out.stderr)
+                );
             }
             let stdout = String::from_utf8_lossy(&out.stdout);
-            let line = stdout.lines().rev().find(|l| l.trim_start().starts_with('{')).unwrap_or("");
-            let v: serde_json::Value = serde_json::from_str(line).with_context(|| format!("parsing time_em.py output `{line}`"))?;
-            let py = v["median_s"].as_f64().context("time_em.py output lacks median_s")?;
+            let line = stdout
+                .lines()
+                .rev()
+                .find(|l| l.trim_start().starts_with('{'))
+                .unwrap_or("");
+            let v: serde_json::Value = serde_json::from_str(line)
+                .with_context(|| format!("parsing time_em.py output `{line}`"))?;
+            let py = v["median_s"]
+                .as_f64()
+                .context("time_em.py output lacks median_s")?;
             let table = SampleTable::read(&csv)?;
             let rows: Vec<&SampleRow> = table.rows.iter().collect();
             let feats: Vec<Vec<f64>> = rows.iter().map(|r| r.features.clone()).collect();

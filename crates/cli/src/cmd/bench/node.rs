@@ -29,14 +29,25 @@ pub struct Args {
 }
 
 fn run_one(dds: &DdsConfig, a: &Args, which: BenchWriter, seconds: f64) -> anyhow::Result<f64> {
-    println!("# {which:?}: {}x{} costmap at {} Hz for {seconds} s, no subscriber", a.side, a.side, a.rate);
+    println!(
+        "# {which:?}: {}x{} costmap at {} Hz for {seconds} s, no subscriber",
+        a.side, a.side, a.rate
+    );
     println!("t_s\trss_mb\tpublished");
     let samples = costmap_memory_run(dds, which, seconds, a.rate, a.side, a.every, |s| {
-        println!("{:.1}\t{:.1}\t{}", s.t_s, s.rss_kb as f64 / 1024.0, s.published);
+        println!(
+            "{:.1}\t{:.1}\t{}",
+            s.t_s,
+            s.rss_kb as f64 / 1024.0,
+            s.published
+        );
     })?;
     let skip = (seconds * 0.2).min(5.0);
     let slope = rss_slope_kb_per_s(&samples, skip);
-    let first = samples.iter().find(|s| s.t_s >= skip).map_or(0, |s| s.rss_kb);
+    let first = samples
+        .iter()
+        .find(|s| s.t_s >= skip)
+        .map_or(0, |s| s.rss_kb);
     let last = samples.last().map_or(0, |s| s.rss_kb);
     println!(
         "# {which:?}: RSS {:.1} -> {:.1} MB after {skip:.0} s warm-up, slope {:.1} kB/s ({:.1} MB/h)",
@@ -57,7 +68,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         run_one(&dds, &args, BenchWriter::LimitsOnly, args.seconds)?;
     }
     if args.anchor_seconds > 0.0 {
-        let anchor = run_one(&dds, &args, BenchWriter::PlainTransientLocal, args.anchor_seconds)?;
+        let anchor = run_one(
+            &dds,
+            &args,
+            BenchWriter::PlainTransientLocal,
+            args.anchor_seconds,
+        )?;
         println!(
             "# growth: bounded {bounded:.1} kB/s vs anchor (plain transient-local) {anchor:.1} kB/s"
         );

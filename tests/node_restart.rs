@@ -1,0 +1,212 @@
+//! `slipmap node` killed with SIGKILL mid-run and restarted on the same data directory (ROS domain
+//! 73): every sample logged before the kill is reloaded, and the trained model comes back
+//! (latched on /slipmap/model, version and sample count on /slipmap/status).
+
+#![allow(clippy::unwrap_used)] // test helpers
+
+mod common;
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use slipmap_msgs::diagnostic_msgs::DiagnosticArray;
+use slipmap_msgs::slipmap_msgs::TerrainModel;
+use slipmap_node::dds::{qos_latched, qos_reliable, start_node, DdsConfig};
+use slipmap_node::ros2_client::{self, MessageTypeName, Name, NodeOptions};
+
+const DOMAIN: u16 = 73;
+
+/// A child process killed (SIGKILL) and reaped when dropped.
+struct Proc(Child);
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn slipmap(args: &[&str]) -> Proc {
+    let child = Command::new(common::slipmap_bin())
+        .args(args)
+        .current_dir(common::workspace_root())
+        .env("ROS_DOMAIN_ID", DOMAIN.to_string())
+        .env("ROS_LOCALHOST_ONLY", "1")
+        .env("RUST_LOG", "error,rustdds=off,ros2_client=off")
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    Proc(child)
+}
+
+/// Sample ids in the data directory's sample log, read the way the pipeline reloads it
+/// (complete records only; a truncated tail is ignored).
+fn logged_ids(data_dir: &Path) -> Vec<u64> {
+    let Ok(rd) = std::fs::read_dir(data_dir.join("samples")) else {
+        return Vec::new();
+    };
+    let mut files: Vec<PathBuf> = rd
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    files.sort();
+    let mut ids = Vec::new();
+    for f in files {
+        if let Ok((samples, _complete)) = slipmap_pipeline::persist::read_sample_file(&f) {
+            ids.extend(samples.iter().map(|s| s.sample_id));
+        }
+    }
+    ids
+}
+
+fn latest_model_version(data_dir: &Path) -> Option<u32> {
+    slipmap_pipeline::persist::latest_model_snapshot(data_dir)
+        .ok()
+        .flatten()
+        .map(|(v, _, _)| v)
+}
+
+#[test]
+fn sigkilled_node_restarts_with_every_sample_and_the_model() {
+    if common::shared_data().is_none() {
+        eprintln!("skipping: ../shared/data not found (the tiny world's textures)");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    let data_dir = format!("data_dir:={}", data.display());
+    let node_args = [
+        "node",
+        "--ros-args",
+        "-p",
+        &data_dir,
+        "-p",
+        "retrain_every_samples:=5",
+        "-p",
+        "diagnostics_period_s:=0.5",
+    ];
+    let mut node = slipmap(&node_args);
+    let _sim = slipmap(&[
+        "sim",
+        "--world",
+        "config/worlds/tiny.yaml",
+        "--seconds",
+        "40",
+        "--seed",
+        "1",
+        "--encoding",
+        "rgb8",
+        "--publish",
+        "--wait-s",
+        "4",
+    ]);
+    // Run until samples are logged and a model snapshot is written.
+    let t0 = Instant::now();
+    let mut before = Vec::new();
+    while t0.elapsed() < Duration::from_secs(35) {
+        std::thread::sleep(Duration::from_millis(100));
+        before = logged_ids(&data);
+        if before.len() >= 6 && latest_model_version(&data).is_some() {
+            break;
+        }
+    }
+    let model_before = latest_model_version(&data);
+    eprintln!(
+        "{} samples logged, model {model_before:?} after {:?}",
+        before.len(),
+        t0.elapsed()
+    );
+    node.0.kill().unwrap(); // SIGKILL
+    let _ = node.0.wait();
+    drop(_sim);
+    assert!(
+        before.len() >= 6,
+        "samples logged before the kill: {}",
+        before.len()
+    );
+    let model_before = model_before.expect("a model was trained before the kill");
+
+    let after = logged_ids(&data);
+    let after_set: BTreeSet<u64> = after.iter().copied().collect();
+    assert_eq!(
+        after_set.len(),
+        after.len(),
+        "duplicate sample ids: {after:?}"
+    );
+    for id in &before {
+        assert!(after_set.contains(id), "sample {id} lost by the kill");
+    }
+
+    // Restart on the same data directory; listen to its status and latched model.
+    let dds = DdsConfig {
+        domain_id: DOMAIN,
+        localhost_only: true,
+    };
+    let ctx = dds.context().unwrap();
+    let mut me = start_node(
+        &ctx,
+        "/",
+        "node_restart_test",
+        NodeOptions::new().enable_rosout(false),
+    )
+    .unwrap();
+    let topic = |n: &str, t: &str, qos: &ros2_client::QosProfile| {
+        let (pkg, ty) = t.split_once('/').unwrap();
+        me.create_topic(&Name::parse(n).unwrap(), MessageTypeName::new(pkg, ty), qos)
+            .unwrap()
+    };
+    let model_t = topic(
+        "/slipmap/model",
+        "slipmap_msgs/TerrainModel",
+        &qos_latched(),
+    );
+    let diag_t = topic(
+        "/diagnostics",
+        "diagnostic_msgs/DiagnosticArray",
+        &qos_reliable(10),
+    );
+    let models = me
+        .create_subscription::<TerrainModel>(&model_t, Some(qos_latched()))
+        .unwrap();
+    let diags = me
+        .create_subscription::<DiagnosticArray>(&diag_t, Some(qos_reliable(10)))
+        .unwrap();
+    let t1 = Instant::now();
+    let _node2 = slipmap(&node_args);
+    let (mut model, mut status) = (None, None);
+    while t1.elapsed() < Duration::from_secs(15) && (model.is_none() || status.is_none()) {
+        if let Ok(Some((m, _))) = models.take() {
+            model = Some(m);
+        }
+        while let Ok(Some((d, _))) = diags.take() {
+            let get = |key: &str| {
+                d.status
+                    .iter()
+                    .flat_map(|s| s.values.iter())
+                    .find(|kv| kv.key == key)
+                    .and_then(|kv| kv.value.parse::<u64>().ok())
+            };
+            if let (Some(n), Some(v)) = (get("samples"), get("model_version")) {
+                status = Some((n, v));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    eprintln!("restart: model and status after {:?}", t1.elapsed());
+    let model: TerrainModel = model.expect("the model came back on /slipmap/model");
+    let (n_samples, version) = status.expect("/diagnostics arrived after the restart");
+    eprintln!(
+        "reloaded {n_samples} samples (logged {}), model v{version}",
+        after.len()
+    );
+    assert_eq!(model.model_version, model_before, "reloaded model version");
+    assert!(model.n_classes >= 1 && !model.model_json.is_empty());
+    assert_eq!(version, u64::from(model_before));
+    assert_eq!(
+        n_samples as usize,
+        after.len(),
+        "every logged sample reloaded"
+    );
+}
