@@ -7,8 +7,10 @@
 
 mod common;
 
+use common::Proc;
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use slipmap_msgs::diagnostic_msgs::DiagnosticArray;
@@ -17,27 +19,8 @@ use slipmap_node::ros2_client::{MessageTypeName, Name, NodeOptions};
 
 const DOMAIN: u16 = 72;
 
-/// A child process killed (and reaped) when dropped.
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 fn slipmap(args: &[&str]) -> Proc {
-    let child = Command::new(common::slipmap_bin())
-        .args(args)
-        .current_dir(common::workspace_root())
-        .env("ROS_DOMAIN_ID", DOMAIN.to_string())
-        .env("ROS_LOCALHOST_ONLY", "1")
-        .env("RUST_LOG", "warn,rustdds=off,ros2_client=off")
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    Proc(child)
+    common::spawn_slipmap(DOMAIN, "warn,rustdds=off,ros2_client=off", args)
 }
 
 /// A data directory holding a trained model: a short tiny-world bag replayed with `--data-dir`.

@@ -6,9 +6,11 @@
 
 mod common;
 
+use common::Proc;
+
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+
 use std::time::{Duration, Instant};
 
 use slipmap_msgs::diagnostic_msgs::DiagnosticArray;
@@ -18,27 +20,8 @@ use slipmap_node::ros2_client::{self, MessageTypeName, Name, NodeOptions};
 
 const DOMAIN: u16 = 73;
 
-/// A child process killed (SIGKILL) and reaped when dropped.
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 fn slipmap(args: &[&str]) -> Proc {
-    let child = Command::new(common::slipmap_bin())
-        .args(args)
-        .current_dir(common::workspace_root())
-        .env("ROS_DOMAIN_ID", DOMAIN.to_string())
-        .env("ROS_LOCALHOST_ONLY", "1")
-        .env("RUST_LOG", "error,rustdds=off,ros2_client=off")
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    Proc(child)
+    common::spawn_slipmap(DOMAIN, "error,rustdds=off,ros2_client=off", args)
 }
 
 /// Sample ids in the data directory's sample log, read the way the pipeline reloads it

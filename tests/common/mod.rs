@@ -30,3 +30,30 @@ pub fn interop_python() -> Result<Option<PathBuf>, String> {
         _ => Ok(None),
     }
 }
+
+/// A child process killed (SIGKILL) and reaped when dropped, so a failing test leaves no node
+/// or publisher behind on its ROS domain.
+pub struct Proc(pub std::process::Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts `slipmap ARGS` from the workspace root on ROS domain `domain`, loopback only, with the
+/// log filter `rust_log`; stdout discarded, stderr inherited.
+pub fn spawn_slipmap(domain: u16, rust_log: &str, args: &[&str]) -> Proc {
+    let child = std::process::Command::new(slipmap_bin())
+        .args(args)
+        .current_dir(workspace_root())
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .env("ROS_LOCALHOST_ONLY", "1")
+        .env("RUST_LOG", rust_log)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::inherit())
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {}: {e}", slipmap_bin().display()));
+    Proc(child)
+}

@@ -14,6 +14,7 @@ use slipmap_learn::{
     SlipEm,
 };
 
+use crate::cmd::train::FitArgs;
 use crate::table::{featurize, FeatureKind, SampleRow, SampleTable, Split};
 
 /// Command-line arguments of `slipmap eval`.
@@ -31,21 +32,9 @@ pub struct Args {
         value_delimiter = ','
     )]
     pub scenarios: Vec<String>,
-    /// Number of terrain classes, or `auto` (BIC); default: the number of distinct labels (else 3).
-    #[arg(long)]
-    pub classes: Option<String>,
-    /// k-means++ restarts per fit.
-    #[arg(long, default_value_t = 10)]
-    pub restarts: usize,
-    /// Seed (run r uses seed + r).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Constrain slip-curve coefficients to be non-negative.
-    #[arg(long)]
-    pub nonneg: bool,
-    /// Uniform outlier component for non-modelled slip events (`on` or `off`).
-    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
-    pub outlier: String,
+    /// EM settings shared with `slipmap train`.
+    #[command(flatten)]
+    pub fit: FitArgs,
     /// Write the scores as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -81,11 +70,7 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let n_labels = table.label_names.len();
-    let classes: ClassCount = match &args.classes {
-        Some(c) => c.parse().map_err(|e| anyhow!("--classes: {e}"))?,
-        None if n_labels > 0 => ClassCount::Fixed(n_labels),
-        None => ClassCount::Fixed(3),
-    };
+    let classes = args.fit.class_count(n_labels)?;
     if scenarios.contains(&Scenario::Supervised) && !table.has_label {
         bail!(
             "{}: line 1, column `label`: the supervised scenario needs a label column",
@@ -135,7 +120,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         jobs.push((*run, train, test));
     }
-    let outlier = args.outlier == "on";
+    let outlier = args.fit.outlier == "on";
     let per_run: Vec<Vec<Score>> = jobs
         .par_iter()
         .map(|(run, train, test)| -> Result<Vec<Score>> {
@@ -156,9 +141,9 @@ pub fn run(args: Args) -> Result<()> {
                         classes
                     })
                     .scenario(*sc)
-                    .n_restarts(args.restarts)
-                    .seed(args.seed.wrapping_add(*run as u64))
-                    .nonneg(args.nonneg)
+                    .n_restarts(args.fit.restarts)
+                    .seed(args.fit.seed.wrapping_add(*run as u64))
+                    .nonneg(args.fit.nonneg)
                     .outlier(outlier)
                     .feature_spec(Some(spec.clone()));
                 let model = params

@@ -25,21 +25,9 @@ pub struct Args {
     /// Training scenario (unsupervised, automatic, supervised).
     #[arg(long, default_value = "automatic")]
     pub scenario: String,
-    /// Number of terrain classes, or `auto` (BIC); default: the number of distinct labels (else 3).
-    #[arg(long)]
-    pub classes: Option<String>,
-    /// k-means++ restarts.
-    #[arg(long, default_value_t = 10)]
-    pub restarts: usize,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Constrain slip-curve coefficients to be non-negative.
-    #[arg(long)]
-    pub nonneg: bool,
-    /// Uniform outlier component for non-modelled slip events (`on` or `off`).
-    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
-    pub outlier: String,
+    /// EM settings shared with `slipmap eval`.
+    #[command(flatten)]
+    pub fit: FitArgs,
 }
 
 /// Runs `slipmap train`.
@@ -75,11 +63,7 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let n_labels = table.label_names.len();
-    let classes: ClassCount = match &args.classes {
-        Some(c) => c.parse().map_err(|e| anyhow!("--classes: {e}"))?,
-        None if n_labels > 0 => ClassCount::Fixed(n_labels),
-        None => ClassCount::Fixed(3),
-    };
+    let classes = args.fit.class_count(n_labels)?;
     if let ClassCount::Fixed(k) = classes {
         if rows.len() < k {
             bail!(
@@ -108,10 +92,10 @@ pub fn run(args: Args) -> Result<()> {
             classes
         })
         .scenario(scenario)
-        .n_restarts(args.restarts)
-        .seed(args.seed)
-        .nonneg(args.nonneg)
-        .outlier(args.outlier == "on")
+        .n_restarts(args.fit.restarts)
+        .seed(args.fit.seed)
+        .nonneg(args.fit.nonneg)
+        .outlier(args.fit.outlier == "on")
         .feature_spec(Some(spec));
     let mut model = params
         .fit(&ds)
@@ -150,4 +134,35 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// EM settings shared by `slipmap train` and `slipmap eval`.
+#[derive(Debug, clap::Args)]
+pub struct FitArgs {
+    /// Number of terrain classes, or `auto` (BIC); default: the number of distinct labels (else 3).
+    #[arg(long)]
+    pub classes: Option<String>,
+    /// k-means++ restarts per fit.
+    #[arg(long, default_value_t = 10)]
+    pub restarts: usize,
+    /// Seed (in `eval`, run r uses seed + r).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Constrain slip-curve coefficients to be non-negative.
+    #[arg(long)]
+    pub nonneg: bool,
+    /// Uniform outlier component for non-modelled slip events (`on` or `off`).
+    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
+    pub outlier: String,
+}
+
+impl FitArgs {
+    /// The class count from `--classes`, else the number of distinct labels (else 3).
+    pub fn class_count(&self, n_labels: usize) -> Result<ClassCount> {
+        Ok(match &self.classes {
+            Some(c) => c.parse().map_err(|e| anyhow!("--classes: {e}"))?,
+            None if n_labels > 0 => ClassCount::Fixed(n_labels),
+            None => ClassCount::Fixed(3),
+        })
+    }
 }
