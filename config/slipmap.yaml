@@ -33,9 +33,11 @@ slipmap:
     # stereo and cells
     max_disparity_px: 64
     frame_decimation: 1
+    stereo_downsample: 0
     cell_m: 0.4
     window_m: 20.0
     max_range_m: 6.0
+    height_from_tilt: true
     min_cell_points: 30
     patch_min_range_m: 1.0
     patch_max_range_m: 2.0
@@ -47,7 +49,7 @@ slipmap:
     # features and learning
     features: "rg"
     featurizer_fit_patches: 150
-    n_classes: 3
+    n_classes: 0
     max_classes: 6
     em_max_iters: 200
     em_restarts: 5

@@ -15,6 +15,10 @@ services:
     volumes:
       - slipmap-data:/home/slipmap/data
     restart: unless-stopped
+    # `docker compose stop` sends SIGTERM: the node saves its model, closes the sample log and
+    # exits 0 (well within the grace period; SIGKILL after it would lose at most one sample).
+    stop_signal: SIGTERM
+    stop_grace_period: 30s
 
   player:
     image: slipmap:latest
@@ -23,7 +27,8 @@ services:
     ipc: host
     environment:
       ROS_DOMAIN_ID: "42"
-    entrypoint: ["slipmap", "play", "/opt/slipmap/bags/demo", "--rate", "1.0", "--wait-s", "20"]
+    # --loop: the demo bag again and again, stamps shifted so that time keeps increasing.
+    entrypoint: ["slipmap", "play", "/opt/slipmap/bags/demo", "--loop", "--rate", "1.0", "--wait-s", "20"]
     restart: "no"
 
   listener:

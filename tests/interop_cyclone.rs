@@ -26,39 +26,19 @@ fn slipmap(args: &[&str]) -> Proc {
 /// A data directory holding a trained model: a short tiny-world bag replayed with `--data-dir`.
 fn data_dir_with_model(tmp: &Path) -> PathBuf {
     let bag = tmp.join("tiny");
-    let st = Command::new(common::slipmap_bin())
-        .current_dir(common::workspace_root())
-        .args(["sim", "--world", "config/worlds/tiny.yaml"])
-        .args([
-            "--seconds",
-            "40",
-            "--seed",
-            "1",
-            "--encoding",
-            "rgb8",
-            "--out",
-        ])
-        .arg(&bag)
-        .stdout(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(st.success(), "slipmap sim failed");
+    common::simulate("config/worlds/tiny.yaml", "40", &[], &bag);
     let data = tmp.join("data");
-    let o = Command::new(common::slipmap_bin())
-        .current_dir(common::workspace_root())
-        .arg("replay")
-        .arg(&bag)
-        .args(["--params", "config/slipmap.yaml", "--quiet", "--no-timing"])
-        .arg("--out")
-        .arg(tmp.join("replay"))
-        .arg("--data-dir")
-        .arg(&data)
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "replay failed: {}",
-        String::from_utf8_lossy(&o.stderr)
+    common::output_ok(
+        Command::new(common::slipmap_bin())
+            .current_dir(common::workspace_root())
+            .arg("replay")
+            .arg(&bag)
+            .args(["--params", "config/slipmap.yaml", "--quiet", "--no-timing"])
+            .arg("--out")
+            .arg(tmp.join("replay"))
+            .arg("--data-dir")
+            .arg(&data),
+        "replay",
     );
     data
 }
@@ -179,20 +159,7 @@ fn cyclonedds_peer_receives_model_and_costmap_and_sends_odometry() {
     );
 
     // Input for the costmap (the sim also publishes /vo/odom from now on).
-    let _sim = slipmap(&[
-        "sim",
-        "--world",
-        "config/worlds/tiny.yaml",
-        "--seconds",
-        "12",
-        "--seed",
-        "1",
-        "--encoding",
-        "rgb8",
-        "--publish",
-        "--wait-s",
-        "4",
-    ]);
+    let _sim = slipmap(&common::tiny_sim_publish_args("12"));
     let deadline = Instant::now() + Duration::from_secs(45);
     let status = loop {
         if let Some(st) = peer.0.try_wait().unwrap() {

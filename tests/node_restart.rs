@@ -1,6 +1,8 @@
 //! `slipmap node` killed with SIGKILL mid-run and restarted on the same data directory (ROS domain
 //! 73): every sample logged before the kill is reloaded, and the trained model comes back
-//! (latched on /slipmap/model, version and sample count on /slipmap/status).
+//! (latched on /slipmap/model, version and sample count on /slipmap/status). And a SIGTERM
+//! mid-run (ROS domain 74): the node exits with status 0 after saving the model and closing
+//! the sample log, which then reads back complete.
 
 #![allow(clippy::unwrap_used)] // test helpers
 
@@ -19,9 +21,26 @@ use slipmap_node::dds::{qos_latched, qos_reliable, start_node, DdsConfig};
 use slipmap_node::ros2_client::{self, MessageTypeName, Name, NodeOptions};
 
 const DOMAIN: u16 = 73;
+/// Domain of the SIGTERM test (runs in parallel with the SIGKILL test).
+const DOMAIN_TERM: u16 = 74;
 
 fn slipmap(args: &[&str]) -> Proc {
     common::spawn_slipmap(DOMAIN, "error,rustdds=off,ros2_client=off", args)
+}
+
+/// `slipmap node` on the data directory argument `data_dir` (`data_dir:=...`), training early
+/// (a model after 6 samples, retrained every 5).
+fn training_node_args(data_dir: &str) -> [&str; 8] {
+    [
+        "node",
+        "--ros-args",
+        "-p",
+        data_dir,
+        "-p",
+        "min_train_samples:=6",
+        "-p",
+        "retrain_every_samples:=5",
+    ]
 }
 
 /// Sample ids in the data directory's sample log, read the way the pipeline reloads it
@@ -44,6 +63,38 @@ fn logged_ids(data_dir: &Path) -> Vec<u64> {
     ids
 }
 
+/// Per sample-log segment: (samples, complete), oldest first.
+fn segments(data_dir: &Path) -> Vec<(PathBuf, usize, bool)> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(data_dir.join("samples"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    files.sort();
+    files
+        .into_iter()
+        .map(|f| {
+            let (samples, complete) = slipmap_pipeline::persist::read_sample_file(&f).unwrap();
+            (f, samples.len(), complete)
+        })
+        .collect()
+}
+
+/// Waits (up to 35 s) until at least 6 samples are logged and a model snapshot exists; returns
+/// the logged sample ids.
+fn wait_for_samples_and_model(data: &Path) -> Vec<u64> {
+    let t0 = Instant::now();
+    let mut ids = Vec::new();
+    while t0.elapsed() < Duration::from_secs(35) {
+        std::thread::sleep(Duration::from_millis(100));
+        ids = logged_ids(data);
+        if ids.len() >= 6 && latest_model_version(data).is_some() {
+            break;
+        }
+    }
+    ids
+}
+
 fn latest_model_version(data_dir: &Path) -> Option<u32> {
     slipmap_pipeline::persist::latest_model_snapshot(data_dir)
         .ok()
@@ -60,41 +111,13 @@ fn sigkilled_node_restarts_with_every_sample_and_the_model() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
     let data_dir = format!("data_dir:={}", data.display());
-    let node_args = [
-        "node",
-        "--ros-args",
-        "-p",
-        &data_dir,
-        "-p",
-        "retrain_every_samples:=5",
-        "-p",
-        "diagnostics_period_s:=0.5",
-    ];
+    let mut node_args = training_node_args(&data_dir).to_vec();
+    node_args.extend(["-p", "diagnostics_period_s:=0.5"]);
     let mut node = slipmap(&node_args);
-    let _sim = slipmap(&[
-        "sim",
-        "--world",
-        "config/worlds/tiny.yaml",
-        "--seconds",
-        "40",
-        "--seed",
-        "1",
-        "--encoding",
-        "rgb8",
-        "--publish",
-        "--wait-s",
-        "4",
-    ]);
+    let _sim = slipmap(&common::tiny_sim_publish_args("40"));
     // Run until samples are logged and a model snapshot is written.
     let t0 = Instant::now();
-    let mut before = Vec::new();
-    while t0.elapsed() < Duration::from_secs(35) {
-        std::thread::sleep(Duration::from_millis(100));
-        before = logged_ids(&data);
-        if before.len() >= 6 && latest_model_version(&data).is_some() {
-            break;
-        }
-    }
+    let before = wait_for_samples_and_model(&data);
     let model_before = latest_model_version(&data);
     eprintln!(
         "{} samples logged, model {model_before:?} after {:?}",
@@ -191,5 +214,70 @@ fn sigkilled_node_restarts_with_every_sample_and_the_model() {
         n_samples as usize,
         after.len(),
         "every logged sample reloaded"
+    );
+}
+
+#[test]
+fn sigterm_saves_the_model_closes_the_log_and_exits_0() {
+    if common::shared_data().is_none() {
+        eprintln!("skipping: ../shared/data not found (the tiny world's textures)");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    let data_dir = format!("data_dir:={}", data.display());
+    let log = tmp.path().join("node.log");
+    let mut node = common::spawn_slipmap_logged(
+        DOMAIN_TERM,
+        "info,rustdds=off,ros2_client=off",
+        &training_node_args(&data_dir),
+        &log,
+    );
+    let _sim = common::spawn_slipmap(
+        DOMAIN_TERM,
+        "error,rustdds=off,ros2_client=off",
+        &common::tiny_sim_publish_args("40"),
+    );
+    let before = wait_for_samples_and_model(&data);
+    assert!(before.len() >= 6, "samples logged: {}", before.len());
+    assert!(latest_model_version(&data).is_some(), "no model trained");
+    // While running, the open segment has no MCAP summary yet: it reads as cut.
+    let open = segments(&data);
+    assert!(
+        !open.last().unwrap().2,
+        "the open segment should not read complete before the shutdown: {open:?}"
+    );
+
+    common::sigterm(&node);
+    let status = common::wait_timeout(&mut node, Duration::from_secs(15));
+    let text = std::fs::read_to_string(&log).unwrap();
+    let status = status.unwrap_or_else(|| panic!("node still running 15 s after SIGTERM:\n{text}"));
+    assert!(
+        status.success(),
+        "exit status {status:?} after SIGTERM:\n{text}"
+    );
+
+    let segs = segments(&data);
+    for (f, _, complete) in &segs {
+        assert!(complete, "{} not closed cleanly:\n{text}", f.display());
+    }
+    let after = logged_ids(&data);
+    for id in &before {
+        assert!(after.contains(id), "sample {id} lost by the shutdown");
+    }
+    let line = text
+        .lines()
+        .find(|l| l.contains("shutdown:"))
+        .unwrap_or_else(|| panic!("no shutdown line in the node log:\n{text}"));
+    eprintln!("{line}");
+    let version = latest_model_version(&data).unwrap();
+    assert!(
+        line.contains(&format!("model v{version} saved to")),
+        "newest snapshot v{version}, log: {line}"
+    );
+    assert!(
+        line.contains(&format!("({} samples)", after.len())),
+        "{} samples in the log, log line: {line}",
+        after.len()
     );
 }

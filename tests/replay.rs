@@ -12,7 +12,7 @@ use std::process::Command;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-use common::{shared_data, slipmap_bin, workspace_root};
+use common::{output_ok, shared_data, simulate, slipmap_bin, workspace_root};
 
 /// Simulated seconds of the test bag (the tiny world's drive takes about 18 s).
 const SIM_SECONDS: &str = "40";
@@ -25,23 +25,7 @@ fn sim_bag() -> Option<&'static PathBuf> {
         let bag = dir.join("tiny");
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let world = workspace_root().join("config/worlds/tiny.yaml");
-        let st = Command::new(slipmap_bin())
-            .args(["sim", "--world"])
-            .arg(&world)
-            .args([
-                "--seconds",
-                SIM_SECONDS,
-                "--seed",
-                "1",
-                "--encoding",
-                "rgb8",
-                "--out",
-            ])
-            .arg(&bag)
-            .status()
-            .unwrap();
-        assert!(st.success(), "slipmap sim failed");
+        simulate("config/worlds/tiny.yaml", SIM_SECONDS, &[], &bag);
         Some(bag)
     })
     .as_ref()
@@ -58,13 +42,7 @@ fn replay(bag: &Path, out: &Path, data_dir: Option<&Path>, extra: &[&str]) -> st
         c.arg("--data-dir").arg(d);
     }
     c.args(extra);
-    let o = c.output().unwrap();
-    assert!(
-        o.status.success(),
-        "replay failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
+    output_ok(&mut c, "replay")
 }
 
 fn report(out: &Path) -> serde_json::Value {
@@ -111,7 +89,8 @@ fn replay_end_to_end_and_deterministic() {
     // Measurement accuracy against the simulator's truth (thresholds measured on this bag, with margin).
     let slope = r["slope_rms_deg"].as_f64().unwrap();
     let slip = r["slip_measurement_rms_pct"].as_f64().unwrap();
-    assert!(slope <= 1.5, "slope RMS {slope} deg");
+    // 1.00 deg measured with height_from_tilt (1.15 deg with the odometry's drifting z).
+    assert!(slope <= 1.25, "slope RMS {slope} deg");
     assert!(slip <= 3.0, "slip measurement RMS {slip} %");
     for f in [
         "outputs.mcap",
@@ -186,4 +165,53 @@ fn sigkill_mid_run_loses_no_logged_sample() {
         "training resumed after the restart"
     );
     assert!(count_samples(&data) >= after_kill + r["samples"].as_u64().unwrap() as usize);
+}
+
+/// The paper's claim end to end, through stereo, cells, slip measurement and the background
+/// trainer: on the field world (soil and sand look alike in normalised colour but slip very
+/// differently uphill) vision alone merges them, and automatic supervision recovers them.
+/// Seed 1, two laps at 160x120 (about 35 s here): measured class error 25.27 / 3.23 / 5.91 % and
+/// slip MAE 2.81 / 1.66 / 2.02 % (unsupervised / automatic / supervised), gap closed 146 % (slip
+/// MAE) and 114 % (class error).
+#[test]
+fn automatic_supervision_closes_the_gap_on_the_field_world() {
+    if shared_data().is_none() {
+        eprintln!("skipping: ../shared/data not found (the field world's textures)");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let bag = tmp.path().join("field");
+    let small = ["--width", "160", "--height", "120"];
+    simulate("config/worlds/field.yaml", "240", &small, &bag);
+    let out = tmp.path().join("out");
+    replay(&bag, &out, None, &["--no-timing"]);
+    let r = report(&out);
+    let sc = &r["scenarios"];
+    let get = |s: &str, k: &str| sc[s][k].as_f64().unwrap();
+    let (u, a, s) = (
+        get("unsupervised", "class_error_pct"),
+        get("automatic", "class_error_pct"),
+        get("supervised", "class_error_pct"),
+    );
+    eprintln!(
+        "class error {u} / {a} / {s} %, gap closed {}",
+        r["gap_closed_pct"]
+    );
+    // A real gap: vision alone merges the look-alike pair.
+    assert!(u - s >= 10.0, "no vision ambiguity to resolve: {u} vs {s}");
+    // Automatic supervision closes at least 80 % of it, on class error and on slip MAE.
+    let closed = |k: &str| r["gap_closed_pct"][k].as_f64().unwrap();
+    assert!(
+        closed("class_error") >= 80.0,
+        "class gap closed {}",
+        closed("class_error")
+    );
+    assert!(
+        closed("slip_mae") >= 80.0,
+        "slip MAE gap closed {}",
+        closed("slip_mae")
+    );
+    assert!(a <= s + 3.0, "automatic {a} % vs supervised {s} %");
+    let slope = r["slope_rms_deg"].as_f64().unwrap();
+    assert!(slope <= 1.2, "slope RMS {slope} deg (0.86 measured)");
 }

@@ -31,6 +31,35 @@ pub fn interop_python() -> Result<Option<PathBuf>, String> {
     }
 }
 
+/// Runs `c` to completion and returns its output; panics with its stderr unless it succeeded.
+pub fn output_ok(c: &mut std::process::Command, what: &str) -> std::process::Output {
+    let o = c
+        .output()
+        .unwrap_or_else(|e| panic!("starting {what}: {e}"));
+    assert!(
+        o.status.success(),
+        "{what} failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+/// Writes a bag with `slipmap sim --world WORLD --seconds S --seed 1 --encoding rgb8 EXTRA
+/// --out OUT` (from the workspace root; `world` relative to it) and asserts it succeeded.
+pub fn simulate(world: &str, seconds: &str, extra: &[&str], out: &std::path::Path) {
+    let st = std::process::Command::new(slipmap_bin())
+        .current_dir(workspace_root())
+        .args(["sim", "--world", world, "--seconds", seconds])
+        .args(["--seed", "1", "--encoding", "rgb8"])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap_or_else(|e| panic!("starting slipmap sim: {e}"));
+    assert!(st.success(), "slipmap sim --world {world} failed: {st:?}");
+}
+
 /// A child process killed (SIGKILL) and reaped when dropped, so a failing test leaves no node
 /// or publisher behind on its ROS domain.
 pub struct Proc(pub std::process::Child);
@@ -42,18 +71,88 @@ impl Drop for Proc {
     }
 }
 
-/// Starts `slipmap ARGS` from the workspace root on ROS domain `domain`, loopback only, with the
-/// log filter `rust_log`; stdout discarded, stderr inherited.
-pub fn spawn_slipmap(domain: u16, rust_log: &str, args: &[&str]) -> Proc {
-    let child = std::process::Command::new(slipmap_bin())
-        .args(args)
+/// The command `slipmap ARGS` from the workspace root on ROS domain `domain`, loopback only,
+/// with the log filter `rust_log` and stdout discarded.
+fn slipmap_command(domain: u16, rust_log: &str, args: &[&str]) -> std::process::Command {
+    let mut c = std::process::Command::new(slipmap_bin());
+    c.args(args)
         .current_dir(workspace_root())
         .env("ROS_DOMAIN_ID", domain.to_string())
         .env("ROS_LOCALHOST_ONLY", "1")
         .env("RUST_LOG", rust_log)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::inherit())
+        .stdout(std::process::Stdio::null());
+    c
+}
+
+fn spawn(mut c: std::process::Command) -> Proc {
+    let child = c
         .spawn()
         .unwrap_or_else(|e| panic!("starting {}: {e}", slipmap_bin().display()));
     Proc(child)
+}
+
+/// Starts `slipmap ARGS` from the workspace root on ROS domain `domain`, loopback only, with the
+/// log filter `rust_log`; stdout discarded, stderr inherited.
+pub fn spawn_slipmap(domain: u16, rust_log: &str, args: &[&str]) -> Proc {
+    let mut c = slipmap_command(domain, rust_log, args);
+    c.stderr(std::process::Stdio::inherit());
+    spawn(c)
+}
+
+/// As [`spawn_slipmap`], with stderr written to the file `log` (read it after the process ends).
+pub fn spawn_slipmap_logged(
+    domain: u16,
+    rust_log: &str,
+    args: &[&str],
+    log: &std::path::Path,
+) -> Proc {
+    let file = std::fs::File::create(log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
+    let mut c = slipmap_command(domain, rust_log, args);
+    c.env("NO_COLOR", "1")
+        .stderr(std::process::Stdio::from(file));
+    spawn(c)
+}
+
+/// Arguments of `slipmap sim` publishing the tiny world live (rgb8, seed 1) for `seconds`.
+pub fn tiny_sim_publish_args(seconds: &'static str) -> [&'static str; 12] {
+    [
+        "sim",
+        "--world",
+        "config/worlds/tiny.yaml",
+        "--seconds",
+        seconds,
+        "--seed",
+        "1",
+        "--encoding",
+        "rgb8",
+        "--publish",
+        "--wait-s",
+        "4",
+    ]
+}
+
+/// Sends SIGTERM to a child (with the `kill` command; the tests use no libc).
+pub fn sigterm(p: &Proc) {
+    let st = std::process::Command::new("kill")
+        .args(["-TERM", &p.0.id().to_string()])
+        .status()
+        .unwrap_or_else(|e| panic!("running kill: {e}"));
+    assert!(st.success(), "kill -TERM {}: {st:?}", p.0.id());
+}
+
+/// Waits up to `timeout` for a child to exit; its status, or `None` if it is still running.
+pub fn wait_timeout(
+    p: &mut Proc,
+    timeout: std::time::Duration,
+) -> Option<std::process::ExitStatus> {
+    let deadline = std::time::Instant::now() + timeout;
+    loop {
+        if let Ok(Some(st)) = p.0.try_wait() {
+            return Some(st);
+        }
+        if std::time::Instant::now() >= deadline {
+            return None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
 }

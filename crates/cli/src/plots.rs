@@ -89,16 +89,8 @@ fn slip_curves(path: &Path, pipeline: &Pipeline, run: &ReplayRun) -> anyhow::Res
         )))?;
         let mut pts = Vec::new();
         for s in &run.samples {
-            let mid = (s.traverse_start_stamp.to_nanos() + s.traverse_end_stamp.to_nanos()) / 2;
-            if let Some(t) = run.truth_samples.iter().find(|t| {
-                t.traverse_start_stamp.to_nanos() <= mid && mid <= t.traverse_end_stamp.to_nanos()
-            }) {
-                let k = t
-                    .features
-                    .first()
-                    .map(|v| v.round().max(0.0) as usize)
-                    .unwrap_or(7);
-                pts.push((s.slope_deg, s.slip_pct, k));
+            if let Some(t) = crate::cmd::replay::truth_of(s, run) {
+                pts.push((s.slope_deg, s.slip_pct, t.class));
             }
         }
         c.draw_series(
@@ -112,6 +104,8 @@ fn slip_curves(path: &Path, pipeline: &Pipeline, run: &ReplayRun) -> anyhow::Res
                     .iter()
                     .copied()
                     .zip(curve.slip_pct.iter().copied())
+                    // inside the axes only: a clipped path is drawn along the border
+                    .filter(|(x, y)| (-20.0..=20.0).contains(x) && (-20.0..=100.0).contains(y))
                     .collect();
                 c.draw_series(std::iter::once(PathElement::new(
                     p,

@@ -1,6 +1,9 @@
 //! The EM of paper Fig. 4 and its two baselines (Table I), with the robustness the paper asks
 //! for: k-means++ restarts (parallel, deterministic by seed), covariance and variance floors,
-//! optional uniform outlier component, BIC choice of K, warm start.
+//! optional uniform outlier component, BIC choice of K, warm start. The joint (automatic) EM's
+//! odd restarts start from k-means on the features plus each sample's slip residual at its
+//! slope, so partitions that only the slip separates are among the starts; the best joint
+//! log-likelihood still decides.
 //!
 //! Per iteration one fused pass over the samples evaluates the E-step of the current model
 //! (log domain, log-sum-exp) and accumulates the sufficient statistics of the M-step
@@ -1125,8 +1128,8 @@ fn vision_argmax(prep: &Prepared, params: &Params) -> Result<Vec<usize>> {
     dispatch!(prep.d, prep.p, go, (prep, params))
 }
 
-/// k-means++ seeding and Lloyd iterations on standardised features; hard labels.
-fn kmeans_labels(prep: &Prepared, k: usize, iters: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
+/// Features scaled to unit RMS per column (row-major `n x d`).
+fn scaled_features(prep: &Prepared) -> Vec<f64> {
     let (n, d) = (prep.n, prep.d);
     let mut scale = vec![0.0; d];
     for row in prep.x.chunks_exact(d) {
@@ -1144,11 +1147,75 @@ fn kmeans_labels(prep: &Prepared, k: usize, iters: usize, rng: &mut ChaCha8Rng) 
             }
         })
         .collect();
-    let xs: Vec<f64> = prep
-        .x
+    prep.x
         .chunks_exact(d)
         .flat_map(|r| r.iter().zip(&inv).map(|(v, s)| v * s))
-        .collect();
+        .collect()
+}
+
+/// Slip-aware k-means start for the joint EM: standardised features plus `weight` times each
+/// sample's slip residual against the running median slip of its slope neighbours (the samples
+/// nearest in slope), in MAD units clamped to +-5. Samples that slip more than terrain at
+/// their slope usually does start apart from those that slip less, even where they look alike.
+/// `scaled` is [`scaled_features`] of the `n x d` samples.
+fn slip_aware_labels(
+    scaled: &[f64],
+    (n, d): (usize, usize),
+    residual: &[f64],
+    weight: f64,
+    k: usize,
+    iters: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<usize> {
+    let mut aug = Vec::with_capacity(n * (d + 1));
+    for (row, r) in scaled.chunks_exact(d).zip(residual) {
+        aug.extend_from_slice(row);
+        aug.push(weight * r);
+    }
+    kmeans_core(&aug, n, d + 1, k, iters, rng)
+}
+
+/// Slip residual of every sample (MAD units, clamped to +-5) against the median slip of the
+/// `2h + 1` samples nearest in slope (deg), h = clamp(n / 20, 5, 50).
+fn slip_residuals(prep: &Prepared, slope_deg: &[f64]) -> Vec<f64> {
+    let n = prep.n;
+    debug_assert_eq!(
+        slope_deg.len(),
+        n,
+        "slopes of the data set `prep` was built from"
+    );
+    if n == 0 {
+        return Vec::new();
+    }
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|a, b| slope_deg[*a].total_cmp(&slope_deg[*b]).then(a.cmp(b)));
+    let h = (n / 20).clamp(5, 50);
+    let mut res = vec![0.0; n];
+    let mut win = Vec::with_capacity(2 * h + 1);
+    for (pos, &i) in order.iter().enumerate() {
+        let lo = pos.saturating_sub(h);
+        let hi = (pos + h + 1).min(n);
+        win.clear();
+        win.extend(order[lo..hi].iter().map(|&j| prep.z[j]));
+        win.sort_by(f64::total_cmp);
+        res[i] = prep.z[i] - win[win.len() / 2];
+    }
+    let mut abs: Vec<f64> = res.iter().map(|r| r.abs()).collect();
+    abs.sort_by(f64::total_cmp);
+    let mad = (1.4826 * abs[n / 2]).max(1e-6);
+    res.iter().map(|r| (r / mad).clamp(-5.0, 5.0)).collect()
+}
+
+/// k-means++ seeding and Lloyd iterations on row-major `n x d` points (the k-means starts use
+/// [`scaled_features`]); hard labels.
+fn kmeans_core(
+    xs: &[f64],
+    n: usize,
+    d: usize,
+    k: usize,
+    iters: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<usize> {
     let dist2 = |i: usize, c: &[f64]| -> f64 {
         xs[i * d..(i + 1) * d]
             .iter()
@@ -1270,11 +1337,15 @@ fn params_from_model(prep: &Prepared, m: &SlipModel, outlier: Option<f64>) -> Re
     Ok(params)
 }
 
+/// Builds the model; each class's curve is valid over the slopes (deg) of the training samples
+/// assigned to it (`assign`, or the joint posterior's argmax when `None`).
 fn to_model(
     prep: &Prepared,
     p: &SlipEmParams,
     params: &Params,
     summary: TrainingSummary,
+    ds: &SlipDataset,
+    assign: Option<&[usize]>,
 ) -> Result<SlipModel> {
     let (d, pp) = (prep.d, prep.p);
     let total: f64 = params.prior.iter().sum();
@@ -1289,6 +1360,7 @@ fn to_model(
             cov: params.cov[j * d * d..(j + 1) * d * d].to_vec(),
             theta: params.theta[j * pp..(j + 1) * pp].to_vec(),
             slip_var_pct2: params.s2[j],
+            slope_range_deg: None,
         })
         .collect();
     let outlier = params.outlier.map(|w| OutlierModel {
@@ -1300,7 +1372,37 @@ fn to_model(
     if feature_spec.as_ref().is_some_and(|f| f.dim != d) {
         feature_spec = None;
     }
-    SlipModel::build(d, p.basis.clone(), classes, outlier, feature_spec, summary)
+    let mut model = SlipModel::build(d, p.basis.clone(), classes, outlier, feature_spec, summary)?;
+    let k = model.n_classes();
+    let mut ranges = vec![[f64::INFINITY, f64::NEG_INFINITY]; k];
+    let mut post = vec![0.0; k];
+    let slope = ds.slope_deg();
+    let slip = ds.slip_pct();
+    for i in 0..ds.len() {
+        let j = match assign {
+            Some(a) => a[i],
+            None => {
+                model.responsibilities(ds.features_of(i), slope[i], slip[i], &mut post)?;
+                (0..k).fold(0, |b, j| if post[j] > post[b] { j } else { b })
+            }
+        };
+        if let Some(r) = ranges.get_mut(j) {
+            r[0] = r[0].min(slope[i]);
+            r[1] = r[1].max(slope[i]);
+        }
+    }
+    let all = slope
+        .iter()
+        .fold([f64::INFINITY, f64::NEG_INFINITY], |r, s| {
+            [r[0].min(*s), r[1].max(*s)]
+        });
+    for r in &mut ranges {
+        if r[0] > r[1] {
+            *r = all;
+        }
+    }
+    model.set_slope_ranges(&ranges);
+    Ok(model)
 }
 
 /// Number of free parameters (for BIC).
@@ -1368,7 +1470,10 @@ fn fit_k(
         } else {
             f64::NEG_INFINITY
         };
-        return Ok((to_model(prep, p, &run.params, summary)?, ll));
+        return Ok((
+            to_model(prep, p, &run.params, summary, ds, Some(labels))?,
+            ll,
+        ));
     }
     let pass = if p.scenario == Scenario::Automatic {
         Pass::Joint
@@ -1377,13 +1482,24 @@ fn fit_k(
     };
     let fit_slip = pass == Pass::Joint;
     let em_outlier = if fit_slip { outlier } else { None };
+    // Joint EM: odd restarts start from slip-aware k-means (see `slip_aware_labels`).
+    let residual = fit_slip.then(|| slip_residuals(prep, ds.slope_deg()));
+    let scaled = scaled_features(prep); // once for every k-means start
     let one_run = |init: Init<'_>| -> Result<EmRun> {
         let mut ws = Vec::new();
         let start = match init {
             Init::Labels(l) => from_labels(prep, &cfg, k, l, fit_slip, em_outlier, &mut ws)?,
             Init::Model(m) => params_from_model(prep, m, em_outlier)?,
             Init::Restart(r) => {
-                let labels = kmeans_labels(prep, k, p.kmeans_iters, &mut restart_rng(p.seed, r));
+                let rng = &mut restart_rng(p.seed, r);
+                let (xs, nd) = (&scaled, (prep.n, prep.d));
+                let labels = match (&residual, r % 2) {
+                    (Some(res), 1) => {
+                        let w = SLIP_START_WEIGHTS[(r / 2) % SLIP_START_WEIGHTS.len()];
+                        slip_aware_labels(xs, nd, res, w, k, p.kmeans_iters, rng)
+                    }
+                    _ => kmeans_core(xs, prep.n, prep.d, k, p.kmeans_iters, rng),
+                };
                 from_labels(prep, &cfg, k, &labels, fit_slip, em_outlier, &mut ws)?
             }
         };
@@ -1448,6 +1564,7 @@ fn fit_k(
     summary.log_likelihood_trace = best.trace.clone();
     let ll = best.ll;
     let mut params = best.params;
+    let mut hard_vision = None;
     if pass == Pass::Vision {
         // Unsupervised: a slip curve per hard-assigned cluster.
         let hard = vision_argmax(prep, &params)?;
@@ -1456,10 +1573,17 @@ fn fit_k(
         params.theta = slip.params.theta;
         params.s2 = slip.params.s2;
         params.outlier = slip.params.outlier;
+        hard_vision = Some(hard);
     }
     summary.outlier_frac = params.outlier;
-    Ok((to_model(prep, p, &params, summary)?, ll))
+    Ok((
+        to_model(prep, p, &params, summary, ds, hard_vision.as_deref())?,
+        ll,
+    ))
 }
+
+/// Weights of the slip residual column in the slip-aware starts, cycled over odd restarts.
+const SLIP_START_WEIGHTS: [f64; 3] = [1.0, 0.5, 2.0];
 
 enum Init<'a> {
     Labels(&'a [usize]),
@@ -1588,6 +1712,30 @@ pub fn simulated_slip_pct(class: usize, slope_deg: f64) -> f64 {
 #[cfg(test)]
 mod kernel_tests {
     use super::*;
+
+    #[test]
+    fn slip_residuals_separate_terrains_that_slip_differently_at_the_same_slope() {
+        // Two terrains on one slope range, same look: one slips 8 points more.
+        let n = 200;
+        let (mut slope, mut slip) = (Vec::new(), Vec::new());
+        for i in 0..n {
+            let s = -5.0 + 30.0 * (i as f64 * 0.618_033_988_7).fract();
+            let extra = if i % 2 == 0 { 8.0 } else { 0.0 };
+            let noise = 1.5 * ((i as f64 * 12.9898).sin() * 43_758.545_3).fract();
+            slope.push(s);
+            slip.push(0.5 * s + extra + noise);
+        }
+        let feats: Vec<f64> = (0..n).flat_map(|_| [0.5, 0.3]).collect();
+        let ds = SlipDataset::new(2, feats, slope, slip).unwrap();
+        let prep = Prepared::new(&ds, &Basis::default()).unwrap();
+        let res = slip_residuals(&prep, ds.slope_deg());
+        assert!(res.iter().all(|r| r.is_finite() && r.abs() <= 5.0));
+        let agree = (0..n).filter(|i| (res[*i] > 0.0) == (i % 2 == 0)).count();
+        assert!(
+            agree >= n * 9 / 10,
+            "{agree} of {n} residual signs follow the terrain"
+        );
+    }
 
     #[test]
     fn exp_nonpos_matches_std_exp() {

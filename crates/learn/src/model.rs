@@ -42,6 +42,10 @@ pub struct TerrainClass {
     pub theta: Vec<f64>,
     /// Slip residual variance sigma_j^2 (%^2).
     pub slip_var_pct2: f64,
+    /// Slopes (deg, [min, max]) of the training samples of this class: the curve is read at the
+    /// nearest slope in this range, never extrapolated (`None`: no limit, e.g. older models).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slope_range_deg: Option<[f64; 2]>,
 }
 
 /// Uniform outlier component over the training slip range, for non-modelled slip events.
@@ -158,7 +162,31 @@ fn shape(what: String) -> LearnError {
     LearnError::ModelShape { what }
 }
 
+impl TerrainClass {
+    /// The slope (deg) at which this class's curve is read: `slope_deg` clamped to the class's
+    /// training slope range when known.
+    pub fn clamp_slope_deg(&self, slope_deg: f64) -> f64 {
+        match self.slope_range_deg {
+            Some([lo, hi]) if lo <= hi => slope_deg.clamp(lo, hi),
+            _ => slope_deg,
+        }
+    }
+
+    /// Slip (%) of this class's curve at `slope_deg` (clamped to the training slope range).
+    pub fn slip_at_pct(&self, basis: &Basis, slope_deg: f64) -> f64 {
+        basis.eval(self.clamp_slope_deg(slope_deg), &self.theta)
+    }
+}
+
 impl SlipModel {
+    /// Sets each class's training slope range (deg); `ranges` has one `[min, max]` per class.
+    pub(crate) fn set_slope_ranges(&mut self, ranges: &[[f64; 2]]) {
+        for (c, r) in self.file.classes.iter_mut().zip(ranges) {
+            c.slope_range_deg =
+                (r[0].is_finite() && r[1].is_finite() && r[0] <= r[1]).then_some(*r);
+        }
+    }
+
     /// Assembles and validates a model (shapes, finite values, SPD covariances, priors).
     pub fn build(
         n_features: usize,
@@ -307,12 +335,13 @@ impl SlipModel {
         &mut self.file.summary
     }
 
-    /// Slip (%) of class `class`'s curve at `slope_deg` (0 for an unknown class).
+    /// Slip (%) of class `class`'s curve at `slope_deg`, read at the nearest slope of the
+    /// class's training range (0 for an unknown class).
     pub fn slip_curve_pct(&self, class: usize, slope_deg: f64) -> f64 {
         self.file
             .classes
             .get(class)
-            .map_or(0.0, |c| self.file.basis.eval(slope_deg, &c.theta))
+            .map_or(0.0, |c| c.slip_at_pct(&self.file.basis, slope_deg))
     }
 
     /// Writes `log pi_j + log N(x; mu_j, Sigma_j)` for every class into `out`.
@@ -404,7 +433,7 @@ impl SlipModel {
         let mut second = 0.0;
         let mut curve_class = 0.0;
         for (j, c) in self.file.classes.iter().enumerate() {
-            let s = self.file.basis.eval(slope_deg, &c.theta);
+            let s = c.slip_at_pct(&self.file.basis, slope_deg);
             if j == class {
                 curve_class = s;
             }
@@ -505,6 +534,7 @@ mod tests {
                 cov: vec![1.0, 0.0, 0.0, 1.0],
                 theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, 5.0],
                 slip_var_pct2: 4.0,
+                slope_range_deg: None,
             },
             TerrainClass {
                 prior: 0.5,
@@ -512,6 +542,7 @@ mod tests {
                 cov: vec![1.0, 0.2, 0.2, 1.0],
                 theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, 25.0],
                 slip_var_pct2: 9.0,
+                slope_range_deg: None,
             },
         ];
         SlipModel::build(
@@ -523,6 +554,34 @@ mod tests {
             TrainingSummary::default(),
         )
         .unwrap()
+    }
+
+    #[test]
+    fn curves_are_not_extrapolated_beyond_the_training_slopes() {
+        let mut m = toy();
+        // Class 0: slip = 2 * slope (linear in u = (y + 10) / 30 => theta_u = 60, const = 20).
+        m.file.classes[0].theta = vec![60.0, 0.0, 0.0, 0.0, 0.0, -20.0];
+        assert!((m.slip_curve_pct(0, 12.0) - 24.0).abs() < 1e-9);
+        m.set_slope_ranges(&[[-4.0, 8.0], [0.0, 1.0]]);
+        assert!(
+            (m.slip_curve_pct(0, 5.0) - 10.0).abs() < 1e-9,
+            "inside the range"
+        );
+        assert!(
+            (m.slip_curve_pct(0, 12.0) - 16.0).abs() < 1e-9,
+            "above: read at 8 deg"
+        );
+        assert!(
+            (m.slip_curve_pct(0, -20.0) + 8.0).abs() < 1e-9,
+            "below: read at -4 deg"
+        );
+        let p = m.predict(&[0.0, 0.0], 30.0).unwrap();
+        assert_eq!(p.class, 0);
+        assert!((p.slip_pct - 16.0).abs() < 1e-9);
+        // The range survives JSON; a model file without it still loads (no limit).
+        let back = SlipModel::from_json(&m.to_json().unwrap()).unwrap();
+        assert_eq!(back.classes()[0].slope_range_deg, Some([-4.0, 8.0]));
+        assert_eq!(toy().classes()[0].slope_range_deg, None);
     }
 
     #[test]

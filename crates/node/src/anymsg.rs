@@ -34,6 +34,34 @@ pub enum AnyMsg {
     Clock(Clock),
 }
 
+fn shift_time(t: &mut slipmap_msgs::builtin_interfaces::Time, shift_ns: i64) {
+    *t = slipmap_msgs::builtin_interfaces::Time::from_nanos(t.to_nanos().saturating_add(shift_ns));
+}
+
+impl AnyMsg {
+    /// Moves every stamp of the message (headers, each transform of a TFMessage, the clock)
+    /// by `shift_ns` nanoseconds: a looped playback's later passes keep time increasing.
+    pub fn shift_stamps(&mut self, shift_ns: i64) {
+        match self {
+            AnyMsg::Image(m) => shift_time(&mut m.header.stamp, shift_ns),
+            AnyMsg::CameraInfo(m) => shift_time(&mut m.header.stamp, shift_ns),
+            AnyMsg::Imu(m) => shift_time(&mut m.header.stamp, shift_ns),
+            AnyMsg::Odometry(m) => shift_time(&mut m.header.stamp, shift_ns),
+            AnyMsg::PoseStamped(m) => shift_time(&mut m.header.stamp, shift_ns),
+            AnyMsg::Tf(m) => {
+                for t in &mut m.transforms {
+                    shift_time(&mut t.header.stamp, shift_ns);
+                }
+            }
+            AnyMsg::Disparity(m) => {
+                shift_time(&mut m.header.stamp, shift_ns);
+                shift_time(&mut m.image.header.stamp, shift_ns);
+            }
+            AnyMsg::Clock(m) => shift_time(&mut m.clock, shift_ns),
+        }
+    }
+}
+
 macro_rules! any_msg_types {
     ($($variant:ident => $ty:ty),* $(,)?) => {
         impl AnyMsg {
@@ -93,6 +121,45 @@ mod tests {
         assert_eq!(back.type_name(), "nav_msgs/msg/Odometry");
         assert!(AnyMsg::supports("sensor_msgs/msg/Image"));
         assert!(!AnyMsg::supports("std_msgs/msg/String"));
+    }
+
+    #[test]
+    fn shifts_every_stamp() {
+        use slipmap_msgs::builtin_interfaces::Time;
+        let mut tf = TFMessage {
+            transforms: vec![Default::default(), Default::default()],
+        };
+        tf.transforms[1].header.stamp = Time::from_nanos(5);
+        let mut m = AnyMsg::Tf(tf);
+        m.shift_stamps(1_000_000_007);
+        let AnyMsg::Tf(tf) = &m else { unreachable!() };
+        assert_eq!(tf.transforms[0].header.stamp.to_nanos(), 1_000_000_007);
+        assert_eq!(tf.transforms[1].header.stamp.to_nanos(), 1_000_000_012);
+        let mut c = AnyMsg::Clock(Clock {
+            clock: Time::from_nanos(2_500_000_000),
+        });
+        c.shift_stamps(-500_000_000);
+        assert_eq!(
+            c,
+            AnyMsg::Clock(Clock {
+                clock: Time::from_nanos(2_000_000_000)
+            })
+        );
+        let mut d = AnyMsg::Disparity(DisparityImage::default());
+        d.shift_stamps(3);
+        let AnyMsg::Disparity(d) = &d else {
+            unreachable!()
+        };
+        assert_eq!(
+            (d.header.stamp.to_nanos(), d.image.header.stamp.to_nanos()),
+            (3, 3)
+        );
+        let mut img = AnyMsg::Image(Image::default());
+        img.shift_stamps(9);
+        let AnyMsg::Image(i) = &img else {
+            unreachable!()
+        };
+        assert_eq!(i.header.stamp.to_nanos(), 9);
     }
 
     #[test]

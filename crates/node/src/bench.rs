@@ -174,6 +174,54 @@ pub fn rss_slope_kb_per_s(samples: &[RssSample], skip_s: f64) -> f64 {
     }
 }
 
+/// Costmaps of a live run against the frames the player sent.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CostmapCount {
+    /// Frames of the looped stream between the first and the last received costmap stamps.
+    pub expected: u64,
+    /// Distinct costmap stamps received.
+    pub received: u64,
+    /// Expected frames without a costmap.
+    pub missing: u64,
+}
+
+/// Counts the costmaps expected and missing in a live run over a looped bag: one per stereo
+/// frame (`frame_stamps_ns`: the left image stamps of one pass), pass `k` shifted by
+/// `k * period_ns`, between the first and the last received stamp (`received_ns`).
+pub fn count_costmaps(
+    frame_stamps_ns: &[i64],
+    period_ns: i64,
+    received_ns: &[i64],
+) -> CostmapCount {
+    let got: std::collections::BTreeSet<i64> = received_ns.iter().copied().collect();
+    let (Some(&lo), Some(&hi), Some(&first)) =
+        (got.first(), got.last(), frame_stamps_ns.iter().min())
+    else {
+        return CostmapCount::default();
+    };
+    let mut c = CostmapCount {
+        received: got.len() as u64,
+        ..CostmapCount::default()
+    };
+    if period_ns <= 0 {
+        return c;
+    }
+    let mut k = 0i64;
+    while first.saturating_add(k.saturating_mul(period_ns)) <= hi {
+        for s in frame_stamps_ns {
+            let t = s + k * period_ns;
+            if (lo..=hi).contains(&t) {
+                c.expected += 1;
+                if !got.contains(&t) {
+                    c.missing += 1;
+                }
+            }
+        }
+        k += 1;
+    }
+    c
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -189,6 +237,29 @@ mod tests {
             .collect();
         assert!((rss_slope_kb_per_s(&s, 0.0) - 50.0).abs() < 1e-9);
         assert!((rss_slope_kb_per_s(&s, 8.5) - 0.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn counts_missing_costmaps_across_passes() {
+        let frames = [100, 200, 300];
+        let period = 1000;
+        // Pass 0 from its second frame, pass 1 missing its 200, pass 2 up to its first frame.
+        let got = [200, 300, 1100, 1300, 2100];
+        let c = count_costmaps(&frames, period, &got);
+        assert_eq!(
+            c,
+            CostmapCount {
+                expected: 6,
+                received: 5,
+                missing: 1
+            }
+        );
+        assert_eq!(
+            count_costmaps(&frames, period, &[]),
+            CostmapCount::default()
+        );
+        let dup = count_costmaps(&frames, period, &[100, 100, 200]);
+        assert_eq!((dup.expected, dup.received, dup.missing), (2, 2, 0));
     }
 
     #[test]

@@ -45,6 +45,9 @@ pub enum NodeError {
         /// The I/O error.
         source: std::io::Error,
     },
+    /// The SIGINT/SIGTERM handler could not be installed (e.g. installed twice).
+    #[error("stop-signal handler: {0}")]
+    Signal(String),
     /// The slip-learning pipeline refused an input or a command.
     #[error("pipeline: {0}")]
     Pipeline(String),

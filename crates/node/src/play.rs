@@ -339,6 +339,95 @@ where
     Ok(report)
 }
 
+/// Stream time (ns) between the last message of one pass of a looped playback and the first
+/// message of the next pass.
+pub const LOOP_GAP_NS: i64 = 100_000_000;
+
+/// Stamp shift (ns) of pass `pass` (0 = the first, unshifted) of a looped playback whose first
+/// pass spans the stamps `first_ns..=last_ns`: `pass * (last_ns - first_ns + LOOP_GAP_NS)`.
+pub fn loop_shift_ns(first_ns: i64, last_ns: i64, pass: u64) -> i64 {
+    let period = last_ns
+        .saturating_sub(first_ns)
+        .max(0)
+        .saturating_add(LOOP_GAP_NS);
+    period.saturating_mul(i64::try_from(pass).unwrap_or(i64::MAX))
+}
+
+/// A stream played several times in a row (`slipmap play --loop`): pass `k` is
+/// `open(k)`, with every stamp (the item's and those inside the message, `/clock` included)
+/// moved by [`loop_shift_ns`], so time keeps increasing across passes.
+pub struct Looped<F, I> {
+    open: F,
+    current: Option<I>,
+    pass: u64,
+    passes: Option<u64>,
+    first_ns: Option<i64>,
+    last_ns: i64,
+    shift_ns: i64,
+}
+
+impl<F, I> Looped<F, I>
+where
+    F: FnMut(u64) -> Option<I>,
+    I: Iterator<Item = (String, i64, AnyMsg)>,
+{
+    /// Plays `open(0)`, `open(1)`, ... (each call must yield the same stream) `passes` times
+    /// (`None`: until `open` returns `None`). Stops early when the first pass is empty.
+    pub fn new(open: F, passes: Option<u64>) -> Self {
+        Looped {
+            open,
+            current: None,
+            pass: 0,
+            passes,
+            first_ns: None,
+            last_ns: i64::MIN,
+            shift_ns: 0,
+        }
+    }
+
+    /// The pass being played (0-based).
+    pub fn pass(&self) -> u64 {
+        self.pass
+    }
+}
+
+impl<F, I> Iterator for Looped<F, I>
+where
+    F: FnMut(u64) -> Option<I>,
+    I: Iterator<Item = (String, i64, AnyMsg)>,
+{
+    type Item = (String, i64, AnyMsg);
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if self.current.is_none() {
+                if self.passes.is_some_and(|n| self.pass >= n) {
+                    return None;
+                }
+                self.current = Some((self.open)(self.pass)?);
+            }
+            let item = self.current.as_mut().and_then(Iterator::next);
+            match item {
+                Some((topic, stamp_ns, mut msg)) => {
+                    if self.pass == 0 {
+                        self.first_ns.get_or_insert(stamp_ns);
+                        self.last_ns = self.last_ns.max(stamp_ns);
+                        return Some((topic, stamp_ns, msg));
+                    }
+                    msg.shift_stamps(self.shift_ns);
+                    return Some((topic, stamp_ns.saturating_add(self.shift_ns), msg));
+                }
+                None => {
+                    let first_ns = self.first_ns?; // an empty first pass ends the loop
+                    self.current = None;
+                    self.pass += 1;
+                    self.shift_ns = loop_shift_ns(first_ns, self.last_ns, self.pass);
+                }
+            }
+        }
+    }
+}
+
 /// `Clock` type name, for listing the topics a playback publishes.
 pub fn clock_type_name() -> &'static str {
     Clock::TYPE_NAME
@@ -371,6 +460,52 @@ mod tests {
         };
         assert!(bad_wait.check().is_err());
         PlayOptions::default().check().unwrap();
+    }
+
+    fn clock(ns: i64) -> (String, i64, AnyMsg) {
+        let m = AnyMsg::Clock(Clock {
+            clock: Time::from_nanos(ns),
+        });
+        ("/clock".to_string(), ns, m)
+    }
+
+    #[test]
+    fn looped_stream_keeps_time_increasing() {
+        let pass = |_k: u64| Some(vec![clock(1_000_000_000), clock(3_000_000_000)].into_iter());
+        let out: Vec<_> = Looped::new(pass, Some(3)).collect();
+        let stamps: Vec<i64> = out.iter().map(|(_, s, _)| *s).collect();
+        let period = 2_000_000_000 + LOOP_GAP_NS;
+        assert_eq!(
+            stamps,
+            vec![
+                1_000_000_000,
+                3_000_000_000,
+                1_000_000_000 + period,
+                3_000_000_000 + period,
+                1_000_000_000 + 2 * period,
+                3_000_000_000 + 2 * period
+            ]
+        );
+        for (_, s, m) in &out {
+            let AnyMsg::Clock(c) = m else { unreachable!() };
+            assert_eq!(
+                c.clock.to_nanos(),
+                *s,
+                "the message's own stamp is shifted too"
+            );
+        }
+        assert_eq!(loop_shift_ns(1_000_000_000, 3_000_000_000, 2), 2 * period);
+    }
+
+    #[test]
+    fn looped_stream_stops_on_empty_or_failed_pass() {
+        let empty = |_k: u64| Some(Vec::<(String, i64, AnyMsg)>::new().into_iter());
+        assert_eq!(Looped::new(empty, None).count(), 0);
+        // Forever, until the source cannot be opened again.
+        let twice = |k: u64| (k < 2).then(|| vec![clock(5)].into_iter());
+        let mut l = Looped::new(twice, None);
+        assert_eq!(l.by_ref().count(), 2);
+        assert_eq!(l.pass(), 2);
     }
 
     #[test]

@@ -294,6 +294,49 @@ impl Outlets {
     }
 }
 
+/// The time (ns) the node hands the pipeline with each input. DDS delivers topics
+/// independently: a reliable queue catching up (odometry under load) arrives behind a
+/// keep-last-1 `/clock`, which the pipeline would take for a clock jump backwards and reset its
+/// map. So the node passes the newest stamp seen on any topic, and passes a stamp going
+/// backwards only when it goes back by more than the jump threshold on the *same* topic (a
+/// restarted bag or simulator), which still resets the pipeline as intended.
+#[derive(Debug, Clone)]
+struct InputClock {
+    newest_ns: i64,
+    last_per_topic_ns: Vec<i64>,
+    jump_ns: i64,
+}
+
+impl InputClock {
+    fn new(n_topics: usize, jump_ns: i64) -> Self {
+        InputClock {
+            newest_ns: 0,
+            last_per_topic_ns: vec![i64::MIN; n_topics],
+            jump_ns: jump_ns.max(0),
+        }
+    }
+
+    /// The time to pass with a message of topic `topic` stamped `stamp_ns` (<= 0: no stamp).
+    fn time_for(&mut self, topic: usize, stamp_ns: i64) -> i64 {
+        if stamp_ns <= 0 {
+            return self.newest_ns;
+        }
+        let Some(last) = self.last_per_topic_ns.get(topic).copied() else {
+            return self.newest_ns.max(stamp_ns);
+        };
+        if last != i64::MIN && stamp_ns < last.saturating_sub(self.jump_ns) {
+            // This topic itself went back in time: a genuine restart of the source.
+            self.last_per_topic_ns.fill(i64::MIN);
+            self.last_per_topic_ns[topic] = stamp_ns;
+            self.newest_ns = stamp_ns;
+            return stamp_ns;
+        }
+        self.last_per_topic_ns[topic] = last.max(stamp_ns);
+        self.newest_ns = self.newest_ns.max(stamp_ns);
+        self.newest_ns
+    }
+}
+
 /// Counters the node keeps besides the pipeline's own.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct NodeCounters {
@@ -306,6 +349,8 @@ pub struct NodeCounters {
     /// Median latency from the arrival of the image that completed a stereo pair to the costmap
     /// publish (ms), over the last 500 costmaps.
     pub latency_median_ms: f64,
+    /// 99th percentile of that latency (ms), over the last 500 costmaps.
+    pub latency_p99_ms: f64,
     /// Largest such latency (ms), over the last 500 costmaps.
     pub latency_max_ms: f64,
     /// Wall time from the first received image to the first costmap (s).
@@ -360,17 +405,18 @@ fn services(node: &mut Node, cfg: &NodeConfig) -> Result<Services> {
     })
 }
 
-fn median(xs: &VecDeque<f64>) -> f64 {
-    if xs.is_empty() {
+/// The `q`-quantile (0..=1, nearest rank) of ascending `sorted`; 0 when empty.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let Some(last) = sorted.len().checked_sub(1) else {
         return 0.0;
-    }
-    let mut v: Vec<f64> = xs.iter().copied().collect();
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    };
+    let rank = (q.clamp(0.0, 1.0) * last as f64).round() as usize;
+    sorted[rank.min(last)]
 }
 
-/// Runs the node until `stop` is set (or forever). Errors only at start-up; afterwards bad
-/// input is counted and logged.
+/// Runs the node until `stop` is set (or forever), then shuts down cleanly: a training in
+/// flight is finished, the model is saved as a snapshot, the sample log is closed, and the
+/// shutdown is logged. Errors only at start-up; afterwards bad input is counted and logged.
 pub fn run(cfg: NodeConfig, stop: Arc<AtomicBool>) -> Result<()> {
     let data_dir = std::path::PathBuf::from(&cfg.params.data_dir);
     let mut pipeline = Pipeline::new(cfg.params.clone(), &data_dir)
@@ -429,13 +475,14 @@ pub fn run(cfg: NodeConfig, stop: Arc<AtomicBool>) -> Result<()> {
     let mut last_diag = Instant::now();
     let mut last_log = Instant::now();
     let mut last_latch = Instant::now();
-    let mut last_stamp_ns = 0i64;
+    let jump_ns = (cfg.params.clock_jump_reset_s * 1e9) as i64;
+    let mut input_clock = InputClock::new(inlets.len(), jump_ns);
     let diag_period = Duration::from_secs_f64(cfg.settings.diagnostics_period_s);
     let log_period = Duration::from_secs_f64(cfg.settings.log_period_s);
 
     while !stop.load(Ordering::Relaxed) {
         let mut busy = false;
-        for inlet in inlets.iter_mut() {
+        for (inlet_index, inlet) in inlets.iter_mut().enumerate() {
             // Bounded per pass so that a flood on one topic cannot starve the others.
             for _ in 0..16 {
                 let Some(r) = inlet.take() else { break };
@@ -447,9 +494,7 @@ pub fn run(cfg: NodeConfig, stop: Arc<AtomicBool>) -> Result<()> {
                         if matches!(inlet.role, Role::LeftImage | Role::RightImage) {
                             first_image_at.get_or_insert(arrived);
                         }
-                        let stamp = input.header_stamp_ns();
-                        let stamp_ns = if stamp > 0 { stamp } else { last_stamp_ns };
-                        last_stamp_ns = last_stamp_ns.max(stamp_ns);
+                        let stamp_ns = input_clock.time_for(inlet_index, input.header_stamp_ns());
                         for out in pipeline.handle(input, stamp_ns) {
                             if matches!(out.message, OutputMsg::Costmap(_)) {
                                 counters.costmaps += 1;
@@ -505,8 +550,11 @@ pub fn run(cfg: NodeConfig, stop: Arc<AtomicBool>) -> Result<()> {
         }
         if last_diag.elapsed() >= diag_period {
             last_diag = Instant::now();
-            counters.latency_median_ms = median(&latencies);
-            counters.latency_max_ms = latencies.iter().copied().fold(0.0, f64::max);
+            let mut sorted: Vec<f64> = latencies.iter().copied().collect();
+            sorted.sort_by(f64::total_cmp);
+            counters.latency_median_ms = quantile(&sorted, 0.5);
+            counters.latency_p99_ms = quantile(&sorted, 0.99);
+            counters.latency_max_ms = quantile(&sorted, 1.0);
             for i in &inlets {
                 counters.received.insert(i.topic.clone(), i.received);
                 counters
@@ -534,7 +582,57 @@ pub fn run(cfg: NodeConfig, stop: Arc<AtomicBool>) -> Result<()> {
             std::thread::sleep(Duration::from_millis(1));
         }
     }
+    shutdown(&node, pipeline, &mut outlets, &counters);
     Ok(())
+}
+
+/// Logs one line to rosout and to the process log (stderr), which rosout alone does not
+/// reach when rosout is off or `ros2_client` logging is filtered out.
+fn log_both(node: &Node, level: LogLevel, msg: &str) {
+    match level {
+        LogLevel::Error | LogLevel::Fatal => tracing::error!("{msg}"),
+        LogLevel::Warn => tracing::warn!("{msg}"),
+        _ => tracing::info!("{msg}"),
+    }
+    rosout!(*node, level, "{msg}");
+}
+
+/// Clean stop (SIGINT/SIGTERM or the stop flag): waits for a training in flight and publishes
+/// its model, saves the current model as a snapshot, closes the sample log (its MCAP summary
+/// is written, so the segment reads back as complete) and logs what was kept.
+fn shutdown(node: &Node, mut pipeline: Pipeline, outlets: &mut Outlets, counters: &NodeCounters) {
+    for out in pipeline.flush_training() {
+        outlets.publish(node, out);
+    }
+    let st = pipeline.status();
+    let (level, model_line) = if pipeline.model().is_some() {
+        match pipeline.save_model() {
+            Ok(path) => (
+                LogLevel::Info,
+                format!("model v{} saved to {}", st.model_version, path.display()),
+            ),
+            Err(e) => (
+                LogLevel::Error,
+                format!("model v{} NOT saved: {e}", st.model_version),
+            ),
+        }
+    } else {
+        (LogLevel::Info, "no model to save".to_string())
+    };
+    let n_samples = pipeline.samples().len();
+    let log_dir = pipeline.data_dir().join("samples");
+    // Dropping the pipeline closes the sample log (MCAP summary and footer).
+    drop(pipeline);
+    log_both(
+        node,
+        level,
+        &format!(
+            "shutdown: {model_line}; sample log closed in {} ({n_samples} samples); {} frames, {} costmaps",
+            log_dir.display(),
+            st.n_frames,
+            counters.costmaps
+        ),
+    );
 }
 
 fn trigger_reply(r: std::result::Result<String, String>) -> Trigger_Response {
@@ -649,6 +747,7 @@ fn diagnostics(
             "costmap_latency_median_ms",
             format!("{:.2}", c.latency_median_ms),
         ),
+        kv("costmap_latency_p99_ms", format!("{:.2}", c.latency_p99_ms)),
         kv("costmap_latency_max_ms", format!("{:.2}", c.latency_max_ms)),
         kv(
             "first_costmap_after_first_image_s",
@@ -691,5 +790,44 @@ fn diagnostics(
             hardware_id: String::new(),
             values,
         }],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn late_topics_do_not_look_like_a_clock_jump() {
+        let s = 1_000_000_000i64;
+        let mut c = InputClock::new(2, s);
+        assert_eq!(c.time_for(0, 3 * s), 3 * s); // /clock ahead
+        assert_eq!(c.time_for(1, s), 3 * s); // odometry 2 s behind: the newest time is kept
+        assert_eq!(c.time_for(1, s + 1), 3 * s);
+        assert_eq!(c.time_for(0, 0), 3 * s); // no stamp
+        assert_eq!(c.time_for(0, 4 * s), 4 * s);
+    }
+
+    #[test]
+    fn a_topic_going_back_in_time_is_passed_through() {
+        let s = 1_000_000_000i64;
+        let mut c = InputClock::new(2, s);
+        c.time_for(0, 10 * s);
+        c.time_for(1, 10 * s);
+        // Small reordering on one topic: kept monotone.
+        assert_eq!(c.time_for(0, 10 * s - s / 2), 10 * s);
+        // The source restarted: more than the threshold back on the same topic.
+        assert_eq!(c.time_for(0, 2 * s), 2 * s);
+        assert_eq!(c.time_for(1, 2 * s + 5), 2 * s + 5);
+        assert_eq!(c.time_for(0, 3 * s), 3 * s);
+    }
+
+    #[test]
+    fn quantiles_by_nearest_rank() {
+        let xs: Vec<f64> = (1..=100).map(f64::from).collect();
+        assert_eq!(quantile(&xs, 0.5), 51.0);
+        assert_eq!(quantile(&xs, 0.99), 99.0);
+        assert_eq!(quantile(&xs, 1.0), 100.0);
+        assert_eq!(quantile(&[], 0.5), 0.0);
     }
 }

@@ -208,6 +208,35 @@ impl Picture {
         }
     }
 
+    /// Grey (luma) version shrunk `factor` times by box averaging (1 = full size), for stereo;
+    /// the size is rounded down to whole blocks.
+    pub fn to_gray_downsampled(&self, factor: u32) -> GrayImage {
+        let g = self.to_gray();
+        let f = factor.max(1);
+        if f == 1 {
+            return g;
+        }
+        let (w, h) = (g.width() / f, g.height() / f);
+        let src = g.as_raw();
+        let sw = g.width() as usize;
+        let (fu, n) = (f as usize, f * f);
+        let mut out = GrayImage::new(w, h);
+        for (y, row) in out.as_mut().chunks_exact_mut(w as usize).enumerate() {
+            for (x, px) in row.iter_mut().enumerate() {
+                let mut sum = 0u32;
+                for dy in 0..fu {
+                    let base = (y * fu + dy) * sw + x * fu;
+                    sum += src[base..base + fu]
+                        .iter()
+                        .map(|v| u32::from(*v))
+                        .sum::<u32>();
+                }
+                *px = ((sum + n / 2) / n) as u8;
+            }
+        }
+        out
+    }
+
     /// Grey (luma) version for stereo matching.
     pub fn to_gray(&self) -> GrayImage {
         match self {
@@ -490,6 +519,20 @@ impl TryFrom<&geometry_msgs::TransformStamped> for TfEdge {
 mod tests {
     use super::*;
     use slipmap_msgs::std_msgs::Header;
+
+    #[test]
+    fn grey_downsampling_box_averages_whole_blocks() {
+        // 5x3 grey ramp: value = 10 x + 50 y; 2x shrink keeps 2x1 blocks.
+        let g = GrayImage::from_fn(5, 3, |x, y| image::Luma([(10 * x + 50 * y) as u8]));
+        let pic = Picture::Gray(g.clone());
+        assert_eq!(pic.to_gray_downsampled(1), g);
+        let d = pic.to_gray_downsampled(2);
+        assert_eq!(d.dimensions(), (2, 1));
+        // Block (0,0): 0, 10, 50, 60 -> 30; block (1,0): 20, 30, 70, 80 -> 50.
+        assert_eq!(d.as_raw(), &vec![30, 50]);
+        let d4 = pic.to_gray_downsampled(4);
+        assert_eq!(d4.dimensions(), (1, 0));
+    }
 
     #[test]
     fn image_encodings() {

@@ -70,12 +70,18 @@ pub struct Params {
     pub max_disparity_px: i64,
     /// Process every n-th synchronised stereo frame (1 = all).
     pub frame_decimation: i64,
+    /// Stereo is matched on images shrunk by this factor (1, 2 or 4; box average; 0 = auto: the
+    /// largest that keeps at least 320 px of width). 2 costs about 1/8 of full resolution.
+    pub stereo_downsample: i64,
     /// Side of a square terrain cell in the odom plane (m).
     pub cell_m: f64,
     /// Side of the square rolling window of the costmap and cell map, centred on the robot (m).
     pub window_m: f64,
     /// Farthest stereo point used for slope (m, horizontal range from the robot).
     pub max_range_m: f64,
+    /// Integrate base_link's height from the IMU ground tilt and the odometry's horizontal motion
+    /// instead of trusting the odometry's z (visual odometry drifts vertically, which tilts slopes).
+    pub height_from_tilt: bool,
     /// Least stereo points in a cell and its 8 neighbours to fit its slope plane.
     pub min_cell_points: i64,
     /// Nearest distance ahead (m) at which a cell's patch may be taken.
@@ -164,9 +170,11 @@ impl Default for Params {
             clock_jump_reset_s: 1.0,
             max_disparity_px: 64,
             frame_decimation: 1,
+            stereo_downsample: 0,
             cell_m: 0.4,
             window_m: 20.0,
             max_range_m: 6.0,
+            height_from_tilt: true,
             min_cell_points: 30,
             patch_min_range_m: 1.0,
             patch_max_range_m: 2.0,
@@ -176,7 +184,7 @@ impl Default for Params {
             slip_clip_pct: 150.0,
             features: "rg".into(),
             featurizer_fit_patches: 150,
-            n_classes: 3,
+            n_classes: 0,
             max_classes: 6,
             em_max_iters: 200,
             em_restarts: 5,
@@ -210,6 +218,17 @@ fn range(ok: bool, field: &'static str, value: impl ToString, rule: &'static str
 }
 
 impl Params {
+    /// The stereo downsampling factor used for images `width_px` wide (resolves 0 = auto).
+    pub fn stereo_factor(&self, width_px: u32) -> u32 {
+        match self.stereo_downsample {
+            0 => [4u32, 2]
+                .into_iter()
+                .find(|f| width_px / f >= 320)
+                .unwrap_or(1),
+            f => f.clamp(1, 4) as u32,
+        }
+    }
+
     /// Checks every parameter, naming the first bad field, its value and the rule it breaks.
     pub fn check(&self) -> Result<()> {
         let topics: [(&'static str, &String); 18] = [
@@ -288,6 +307,12 @@ impl Params {
             "frame_decimation",
             self.frame_decimation,
             "in 1..=1000",
+        )?;
+        range(
+            matches!(self.stereo_downsample, 0 | 1 | 2 | 4),
+            "stereo_downsample",
+            self.stereo_downsample,
+            "0 (auto), 1, 2 or 4",
         )?;
         range(
             pos(self.cell_m) && self.cell_m <= 10.0,
@@ -667,6 +692,17 @@ mod tests {
         rejects(|p| p.buffer_len = 1, "buffer_len");
         rejects(|p| p.max_disparity_px = 4, "max_disparity_px");
         rejects(|p| p.frame_decimation = 0, "frame_decimation");
+        rejects(|p| p.stereo_downsample = 3, "stereo_downsample");
+        let auto = Params::default();
+        assert_eq!(
+            [320, 640, 1279, 1280, 2000].map(|w| auto.stereo_factor(w)),
+            [1, 2, 2, 4, 4]
+        );
+        let two = Params {
+            stereo_downsample: 2,
+            ..Params::default()
+        };
+        assert_eq!(two.stereo_factor(320), 2);
         rejects(|p| p.cell_m = -0.4, "cell_m");
         rejects(|p| p.window_m = 0.5, "window_m");
         rejects(|p| p.min_cell_points = 2, "min_cell_points");

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use image::{GrayImage, RgbImage};
-use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 use slipmap_geometry::grid::{CellGrid, CellIdx, CellMap};
 use slipmap_geometry::patch::{cell_patch, BestPatch, PatchParams};
 use slipmap_geometry::slip::{SlipMeter, SlipParams};
@@ -40,12 +40,64 @@ use crate::trainer::{JobInfo, TrainOutcome, Trainer};
 
 /// Largest number of stereo points kept per cell (ring buffer).
 const MAX_POINTS_PER_CELL: usize = 120;
+/// Longest horizontal step (m) between frames integrated on the tilt plane (`height_from_tilt`).
+const MAX_TILT_STEP_M: f64 = 1.0;
 /// Pixel stride of the reprojection (every n-th row and column).
 const POINT_STRIDE_PX: usize = 2;
 /// Images kept waiting for their partner / odometry.
 const IMAGE_BUFFER_LEN: usize = 8;
 /// A cell's plane is refit at most every this many frames once known.
 const PLANE_REFIT_FRAMES: u64 = 3;
+
+/// State of the tilt-integrated base_link height (`height_from_tilt`).
+#[derive(Debug, Clone, Copy)]
+struct TiltHeight {
+    /// Odometry position on the odom plane at the previous frame (m).
+    xy: Vector2<f64>,
+    /// Odometry height at the previous frame (m).
+    odom_z_m: f64,
+    /// Ground normal (levelled odom) at the previous frame.
+    normal: Vector3<f64>,
+    /// Integrated height (m).
+    z_m: f64,
+}
+
+impl TiltHeight {
+    /// Height of base_link (m) after a move to `odom_t`: the horizontal displacement since the
+    /// previous frame integrated on the ground plane under the robot (its normal from the IMU
+    /// tilt, `odom_from_body` levelled, averaged over both ends of the step). Steps longer than
+    /// [`MAX_TILT_STEP_M`] (a relocalisation) or on a near-vertical plane take the odometry's own
+    /// height change; the first call starts at the odometry's height.
+    fn step(
+        state: &mut Option<Self>,
+        odom_t: &Vector3<f64>,
+        odom_from_body: &UnitQuaternion<f64>,
+    ) -> f64 {
+        let normal = odom_from_body * Vector3::z();
+        let xy = Vector2::new(odom_t.x, odom_t.y);
+        let Some(h) = state.as_mut() else {
+            *state = Some(Self {
+                xy,
+                odom_z_m: odom_t.z,
+                normal,
+                z_m: odom_t.z,
+            });
+            return odom_t.z;
+        };
+        let d = xy - h.xy;
+        let n = 0.5 * (normal + h.normal);
+        let tilt_dz = -(n.x * d.x + n.y * d.y) / n.z;
+        h.z_m += if d.norm() > MAX_TILT_STEP_M || n.z < 0.5 || !tilt_dz.is_finite() {
+            odom_t.z - h.odom_z_m
+        } else {
+            tilt_dz
+        };
+        h.xy = xy;
+        h.odom_z_m = odom_t.z;
+        h.normal = normal;
+        h.z_m
+    }
+}
 
 /// A cell's best patch: its features and where it was seen from.
 #[derive(Debug, Clone)]
@@ -171,9 +223,10 @@ pub struct Pipeline {
     // map
     points: CellPoints,
     cells: CellMap<CellInfo>,
-    matcher: Option<SgmMatcher>,
+    matcher: Option<(u32, SgmMatcher)>,
     heading_rad: f64,
     robot_cell: Option<CellIdx>,
+    tilt_height: Option<TiltHeight>,
     // slip
     meter: SlipMeter,
     traverse: Option<Traverse>,
@@ -258,6 +311,7 @@ impl Pipeline {
             matcher: None,
             heading_rad: 0.0,
             robot_cell: None,
+            tilt_height: None,
             meter,
             traverse: None,
             last_traverse: None,
@@ -437,6 +491,7 @@ impl Pipeline {
         self.traverse = None;
         self.last_traverse = None;
         self.robot_cell = None;
+        self.tilt_height = None;
         let sp = SlipParams {
             min_speed_mps: self.params.min_speed_mps,
             min_slip_pct: -self.params.slip_clip_pct,
@@ -997,18 +1052,28 @@ impl Pipeline {
             .map(|(_, a)| a.world_from_body)
             .unwrap_or(odom_from_base.rotation);
         let yaw = yaw_of(&odom_from_base.rotation);
-        let odom_from_level_base = Isometry3::from_parts(
-            odom_from_base.translation,
-            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw) * level_from_body(&attitude),
-        );
+        let odom_from_body_levelled =
+            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw) * level_from_body(&attitude);
+        let mut t = odom_from_base.translation;
+        if self.params.height_from_tilt {
+            t.vector.z =
+                TiltHeight::step(&mut self.tilt_height, &t.vector, &odom_from_body_levelled);
+        }
+        let odom_from_level_base = Isometry3::from_parts(t, odom_from_body_levelled);
         self.heading_rad = yaw;
-        // Disparity.
-        let (disp_px, focal_px, b_m): (Arc<Vec<f32>>, f64, f64) = match disp {
+        // Disparity, on a grid `ds` times coarser than the image (1 = full resolution).
+        let (disp_px, b_m, ds): (Arc<Vec<f32>>, f64, usize) = match disp {
             Some(d) => {
                 if d.width_px != w || d.height_px != h {
                     return Err(DropReason::BadImageSize);
                 }
-                (d.disparity_px.clone(), d.focal_px, d.baseline_m)
+                // Disparity in pixels of a camera with focal d.focal_px; rescale to ours.
+                let b = if camera.fx_px > 0.0 {
+                    d.focal_px * d.baseline_m / camera.fx_px
+                } else {
+                    0.0
+                };
+                (d.disparity_px.clone(), b, 1)
             }
             None => {
                 let right = right.ok_or(DropReason::UnpairedImage)?;
@@ -1018,29 +1083,33 @@ impl Pipeline {
                 if !(baseline_m.is_finite() && baseline_m > 0.0) {
                     return Err(DropReason::BadCameraInfo);
                 }
-                let lg = left.picture.to_gray();
-                let rg = right.picture.to_gray();
-                let map = self.stereo(&lg, &rg)?;
-                (Arc::new(map), camera.fx_px, baseline_m)
+                let ds = self.params.stereo_factor(w);
+                let lg = left.picture.to_gray_downsampled(ds);
+                let rg = right.picture.to_gray_downsampled(ds);
+                let map = self.stereo(&lg, &rg, ds)?;
+                (Arc::new(map), baseline_m, ds as usize)
             }
         };
-        // Reproject, level, bin.
+        // Reproject (the centre of a coarse pixel in full-image pixels), level, bin.
         let odom_from_optical = odom_from_level_base * base_from_optical;
         let robot = odom_from_base.translation.vector;
         let max_r2 = self.params.max_range_m * self.params.max_range_m;
-        let fb = focal_px * b_m;
-        let mut pts =
-            Vec::with_capacity((w as usize / POINT_STRIDE_PX) * (h as usize / POINT_STRIDE_PX));
-        for v in (0..h as usize).step_by(POINT_STRIDE_PX) {
-            for u in (0..w as usize).step_by(POINT_STRIDE_PX) {
-                let d = f64::from(disp_px[v * w as usize + u]);
+        let (dw, dh) = (w as usize / ds, h as usize / ds);
+        let fb = camera.fx_px * b_m;
+        let step = (POINT_STRIDE_PX / ds).max(1);
+        let half = (ds as f64 - 1.0) / 2.0;
+        let mut pts = Vec::with_capacity((dw / step + 1) * (dh / step + 1));
+        for vd in (0..dh).step_by(step) {
+            for ud in (0..dw).step_by(step) {
+                let d = f64::from(disp_px[vd * dw + ud]) * ds as f64;
                 if !(d.is_finite() && d > 0.5) {
                     continue;
                 }
+                let (u, v) = ((ud * ds) as f64 + half, (vd * ds) as f64 + half);
                 let z = fb / d;
                 let p = Point3::new(
-                    (u as f64 - camera.cx_px) * z / camera.fx_px,
-                    (v as f64 - camera.cy_px) * z / camera.fy_px,
+                    (u - camera.cx_px) * z / camera.fx_px,
+                    (v - camera.cy_px) * z / camera.fy_px,
                     z,
                 );
                 let q = odom_from_optical.transform_point(&p);
@@ -1178,16 +1247,23 @@ impl Pipeline {
         Ok(())
     }
 
+    /// Matches a pair already shrunk `ds` times; the matcher is rebuilt when `ds` changes.
     fn stereo(
         &mut self,
         left: &GrayImage,
         right: &GrayImage,
+        ds: u32,
     ) -> std::result::Result<Vec<f32>, DropReason> {
-        if self.matcher.is_none() {
-            let p = SgmParams::default().num_disparities(self.params.max_disparity_px as usize);
-            self.matcher = Some(SgmMatcher::new(p).map_err(|_| DropReason::StereoFailed)?);
+        if self.matcher.as_ref().is_none_or(|(f, _)| *f != ds) {
+            // Disparities at the matched scale: the full-resolution range shrinks with the image.
+            let n = (self.params.max_disparity_px as usize)
+                .div_ceil(ds as usize)
+                .max(2);
+            let p = SgmParams::default().num_disparities(n);
+            let m = SgmMatcher::new(p).map_err(|_| DropReason::StereoFailed)?;
+            self.matcher = Some((ds, m));
         }
-        let m = self.matcher.as_mut().ok_or(DropReason::StereoFailed)?;
+        let (_, m) = self.matcher.as_mut().ok_or(DropReason::StereoFailed)?;
         let d = m
             .compute(left, right)
             .map_err(|_| DropReason::StereoFailed)?;
@@ -1434,5 +1510,57 @@ fn parse_snapshot(text: &str) -> std::result::Result<(SlipModel, usize), String>
         let model = SlipModel::from_json(text).map_err(|e| e.to_string())?;
         let n = model.summary().n_samples;
         Ok((model, n))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Body attitude on a ramp rising `slope_deg` along heading `yaw_rad` (nose up).
+    fn on_ramp(slope_deg: f64, yaw_rad: f64) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_rad)
+            * UnitQuaternion::from_euler_angles(0.0, -slope_deg.to_radians(), 0.0)
+    }
+
+    #[test]
+    fn tilt_height_follows_the_ramp_and_ignores_odometry_z_drift() {
+        // 10 m up a 10 deg ramp heading +y, 0.07 m steps; the odometry's z drifts by 5 cm/m.
+        let (slope, yaw) = (10.0f64, std::f64::consts::FRAC_PI_2);
+        let q = on_ramp(slope, yaw);
+        let mut st = None;
+        let mut z = 0.0;
+        for k in 0..=143 {
+            let s = 0.07 * k as f64;
+            let true_z = 0.3 + s * slope.to_radians().tan();
+            let odom = Vector3::new(2.0, 1.0 + s, true_z + 0.05 * s);
+            z = TiltHeight::step(&mut st, &odom, &q);
+            assert!((z - true_z).abs() < 1e-9, "step {k}: {z} vs {true_z}");
+        }
+        assert!((z - (0.3 + 10.01 * slope.to_radians().tan())).abs() < 1e-9);
+        // Backwards down the same ramp (heading unchanged) goes down again.
+        let odom = Vector3::new(2.0, 1.0 + 10.01 - 0.5, 0.0);
+        let z2 = TiltHeight::step(&mut st, &odom, &q);
+        assert!((z - z2 - 0.5 * slope.to_radians().tan()).abs() < 1e-9);
+        // A jump over MAX_TILT_STEP_M takes the odometry's height change.
+        let far = Vector3::new(2.0, 20.0, 5.0);
+        let z3 = TiltHeight::step(&mut st, &far, &q);
+        assert!((z3 - (z2 + 5.0)).abs() < 1e-9, "{z3} vs {}", z2 + 5.0);
+    }
+
+    #[test]
+    fn tilt_height_is_flat_across_a_side_slope() {
+        // Driving along +x on a hillside that rises to the left (+y): no height change.
+        let q = UnitQuaternion::from_euler_angles(-8f64.to_radians(), 0.0, 0.0);
+        let mut st = None;
+        let mut z = 0.0;
+        for k in 0..50 {
+            z = TiltHeight::step(
+                &mut st,
+                &Vector3::new(0.1 * k as f64, 0.0, 0.02 * k as f64),
+                &q,
+            );
+        }
+        assert!(z.abs() < 1e-9, "{z}");
     }
 }

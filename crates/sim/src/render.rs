@@ -1,22 +1,26 @@
 //! Stereo renderer: ray casting of the textured, shaded heightmap.
 //!
-//! Each image column is marched bottom-up: for a heightfield, the hit distance grows with the
-//! ray's elevation, so every ray starts just short of the hit of the pixel below it (restarting
-//! from the camera when that guess lies under the ground). Steps are conservative (the gap above
-//! the ground divided by the fastest rate the ray can close it, from the heightmap's gradient
-//! bound), with a floor proportional to range, and the crossing is refined by one secant step
-//! plus a linear interpolation. Before stepping, the hit predicted from the spacing of the
-//! column's last two hits is probed (independently of the start point, so both lookups overlap):
-//! when it is under the ground it closes the bracket at once, which is the common case.
-//! Groups of four columns are interleaved pixel by pixel (independent dependency chains) and the
-//! groups run in parallel with rayon; every pixel is a pure function of (pose, seed, frame,
-//! pixel), so the output does not depend on the thread schedule.
+//! Two passes. **March**: each image column is marched bottom-up: for a heightfield, the hit
+//! distance grows with the ray's elevation, so every ray starts just short of the hit of the
+//! pixel below it and probes the hit predicted from the spacing of the column's last two hits;
+//! when the start is above the ground and the prediction below it (the common case) the hit is
+//! the linear interpolation of that bracket. Otherwise the ray marches on with conservative steps
+//! (the gap above the ground divided by the fastest rate the ray can close it, from the
+//! heightmap's gradient bound, with a floor proportional to range), restarting from the camera
+//! when the start lies under the ground, and refines the crossing by one secant step. Groups of
+//! 16 columns advance row by row in phases (all lanes' directions and probes, then all
+//! brackets), so the CPU overlaps the lanes' lookups instead of waiting on one column's
+//! dependency chain. **Shade**: row by row (again in phases: ground point, class and shading,
+//! texture, noise), the interpolated hit gets its secant step off the march's critical path,
+//! then texture (mip-mapped photo), Lambert shading and triangular hash noise (one 64-bit hash
+//! per pixel). Column groups and row bands run in parallel with rayon; every pixel is a pure
+//! function of (pose, seed, frame, pixel), so the output does not depend on the thread schedule.
 
 use nalgebra::{Isometry3, Vector3};
 use rayon::prelude::*;
 
 use crate::config::{CameraConfig, Encoding};
-use crate::terrain::mix64;
+use crate::terrain::{mix64, Heightmap};
 use crate::world::World;
 
 /// Pinhole intrinsics of a rectified camera (px).
@@ -73,21 +77,23 @@ pub struct RenderedImage {
 pub struct Renderer {
     shade: Vec<f32>,
     shade_inv_res: f32,
-    noise_std_dn: f32,
+    /// Noise std (grey levels) per unit of the centred sum of two 10-bit uniforms.
+    noise_scale: f32,
     max_range_m: f32,
     sky_rgb: [f32; 3],
 }
 
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Default)]
 struct Ray {
     o: [f32; 3],
     d: [f32; 3],
 }
 
-const SECANT_ITERS: usize = 1;
 const MAX_STEPS: usize = 400;
-/// Image columns rendered together (interleaved) by one task.
-const COLUMN_GROUP: usize = 4;
+/// Image columns marched together (interleaved, phase by phase) by one task.
+const LANES: usize = 16;
+/// Image rows shaded by one task.
+const SHADE_ROWS: usize = 8;
 
 impl Renderer {
     /// Prepares lighting (Lambert shading per heightmap sample) for a world and camera config.
@@ -112,7 +118,9 @@ impl Renderer {
         Self {
             shade,
             shade_inv_res: (1.0 / hm.resolution_m) as f32,
-            noise_std_dn: cam.noise_std_dn as f32,
+            // The sum of two uniforms on 0..1024 has std sqrt((1024^2 - 1) / 6).
+            noise_scale: (cam.noise_std_dn.max(0.0) / ((1024f64.powi(2) - 1.0) / 6.0).sqrt())
+                as f32,
             max_range_m: cam.max_range_m as f32,
             sky_rgb: [178.0, 196.0, 222.0],
         }
@@ -132,39 +140,46 @@ impl Renderer {
         let w = intr.width as usize;
         let h = intr.height as usize;
         let ch = encoding.channels();
-        let rot = odom_from_optical.rotation.to_rotation_matrix();
-        let m = rot.matrix();
-        let r: [[f32; 3]; 3] = [
-            [m[(0, 0)] as f32, m[(0, 1)] as f32, m[(0, 2)] as f32],
-            [m[(1, 0)] as f32, m[(1, 1)] as f32, m[(1, 2)] as f32],
-            [m[(2, 0)] as f32, m[(2, 1)] as f32, m[(2, 2)] as f32],
-        ];
-        let t = odom_from_optical.translation.vector;
-        let o = [t.x as f32, t.y as f32, t.z as f32];
-        // Groups of columns in parallel; each yields (bytes, depth) per column, bottom-up.
-        let cols: Vec<(Vec<u8>, Vec<f32>)> = (0..w.div_ceil(COLUMN_GROUP))
-            .into_par_iter()
-            .flat_map_iter(|g| {
-                let u0 = g * COLUMN_GROUP;
-                let n = COLUMN_GROUP.min(w - u0);
-                self.render_columns(world, intr, &r, o, u0, n, encoding, noise_key, with_depth)
-            })
-            .collect();
+        let view = View::new(world, intr, odom_from_optical);
+        // Pass 1: hit distances, groups of columns in parallel, laid out [group][row][lane].
+        let n_groups = w.div_ceil(LANES);
+        let mut hits = vec![Hit::SKY; n_groups * h * LANES];
+        if w > 0 && h > 0 {
+            hits.par_chunks_mut(h * LANES)
+                .enumerate()
+                .for_each(|(g, out)| {
+                    let u0 = g * LANES;
+                    self.march_columns(world, &view, u0, LANES.min(w - u0), out)
+                });
+        }
+        // Pass 2: colour (and depth) row by row, in parallel over bands of rows.
         let mut data = vec![0u8; w * h * ch];
-        let mut depth = if with_depth {
-            Some(vec![f32::INFINITY; w * h])
+        let band = SHADE_ROWS * w.max(1);
+        let shade_band = |k: usize, bytes: &mut [u8], depth: Option<&mut [f32]>| {
+            self.shade_rows(
+                world,
+                &view,
+                &hits,
+                k * SHADE_ROWS,
+                bytes,
+                depth,
+                encoding,
+                noise_key,
+            )
+        };
+        let depth = if with_depth {
+            let mut depth = vec![f32::INFINITY; w * h];
+            data.par_chunks_mut(band * ch)
+                .zip(depth.par_chunks_mut(band))
+                .enumerate()
+                .for_each(|(k, (bytes, dep))| shade_band(k, bytes, Some(dep)));
+            Some(depth)
         } else {
+            data.par_chunks_mut(band * ch)
+                .enumerate()
+                .for_each(|(k, bytes)| shade_band(k, bytes, None));
             None
         };
-        for (u, (bytes, dep)) in cols.iter().enumerate() {
-            for v in 0..h {
-                let src = &bytes[v * ch..v * ch + ch];
-                data[(v * w + u) * ch..(v * w + u) * ch + ch].copy_from_slice(src);
-                if let Some(d) = depth.as_mut() {
-                    d[v * w + u] = dep[v];
-                }
-            }
-        }
         RenderedImage {
             width: intr.width,
             height: intr.height,
@@ -174,153 +189,174 @@ impl Renderer {
         }
     }
 
-    /// Renders the columns `u0..u0 + n` (bottom-up), interleaving them pixel by pixel: each
-    /// column's march depends on its previous row's hit, so running several independent columns
-    /// side by side lets the CPU overlap their dependency chains.
-    #[allow(clippy::too_many_arguments)]
-    fn render_columns(
-        &self,
-        world: &World,
-        intr: &Intrinsics,
-        r: &[[f32; 3]; 3],
-        o: [f32; 3],
-        u0: usize,
-        n: usize,
-        encoding: Encoding,
-        noise_key: u64,
-        with_depth: bool,
-    ) -> Vec<(Vec<u8>, Vec<f32>)> {
-        let h = intr.height as usize;
-        let ch = encoding.channels();
-        let mut out: Vec<(Vec<u8>, Vec<f32>)> = (0..n)
-            .map(|_| {
-                let depth = if with_depth {
-                    vec![f32::INFINITY; h]
-                } else {
-                    Vec::new()
-                };
-                (vec![0u8; h * ch], depth)
-            })
-            .collect();
+    /// Hits of the columns `u0..u0 + n`, bottom-up, into `out[v * LANES + lane]` (infinite
+    /// distance for sky). Each column's march depends on its previous row's hit, so the lanes
+    /// advance row by row in phases (direction and first two probes of every lane, then the
+    /// brackets or the slow march): every phase is a loop of independent lookups the CPU can
+    /// overlap, instead of one long dependency chain per pixel.
+    fn march_columns(&self, world: &World, view: &View, u0: usize, n: usize, out: &mut [Hit]) {
         let hm = &world.heightmap;
-        let b = hm.bounds_m();
-        let bounds = [b[0] as f32, b[1] as f32, b[2] as f32, b[3] as f32];
-        let fx = intr.fx_px as f32;
-        let inv_fx = 1.0 / fx;
-        let inv_fy = 1.0 / intr.fy_px as f32;
-        // Per column: its part of the odom direction r * (xc, yc, 1) (everything but yc), the
-        // last hit distance and the one before it (0 after sky).
-        let mut lanes: Vec<([f32; 3], f32, f32)> = (u0..u0 + n)
-            .map(|u| {
-                let xc = (u as f32 - intr.cx_px as f32) * inv_fx;
-                let col = [
-                    r[0][0] * xc + r[0][2],
-                    r[1][0] * xc + r[1][2],
-                    r[2][0] * xc + r[2][2],
-                ];
-                (col, 0.0, 0.0)
-            })
-            .collect();
-        let cm = &world.class_map;
-        let cm_inv = (1.0 / cm.resolution_m) as f32;
-        let cm_o = [cm.origin_m[0] as f32, cm.origin_m[1] as f32];
-        let last_terrain = world.terrains.len() - 1;
-        let mono = encoding == Encoding::Mono8;
+        let h = out.len() / LANES;
+        let mut col = [[0f32; 3]; LANES];
+        for (j, c) in col.iter_mut().enumerate().take(n) {
+            *c = view.column((u0 + j) as f32);
+        }
+        // Last hit distance and the one before it (0 after sky) per lane.
+        let mut t_prev = [0f32; LANES];
+        let mut t_prev2 = [0f32; LANES];
+        let mut lane = [Lane::default(); LANES];
         for v in (0..h).rev() {
-            let yc = (v as f32 - intr.cy_px as f32) * inv_fy;
-            for (j, ((col, t_prev, t_prev2), (bytes, depth))) in
-                lanes.iter_mut().zip(out.iter_mut()).enumerate()
-            {
-                let u = u0 + j;
-                // Direction in odom (unnormalised optical (xc, yc, 1)); z_cam per unit t = 1/|dir|.
-                let mut d = [
-                    col[0] + r[0][1] * yc,
-                    col[1] + r[1][1] * yc,
-                    col[2] + r[2][1] * yc,
-                ];
-                let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-                let inv_norm = 1.0 / norm;
-                for dk in d.iter_mut() {
-                    *dk *= inv_norm;
-                }
-                let ray = Ray { o, d };
+            let yc = view.row(v as f32);
+            for j in 0..n {
+                let d = view.direction(&col[j], yc).0;
+                let ray = Ray { o: view.o, d };
                 // Predicted hit: extrapolate the spacing of the last two hits of this column.
-                let t_pred = if *t_prev2 > 0.0 {
-                    *t_prev + 1.5 * (*t_prev - *t_prev2).max(0.0) + 0.002 * *t_prev
+                let t_pred = if t_prev2[j] > 0.0 {
+                    t_prev[j] + 1.5 * (t_prev[j] - t_prev2[j]).max(0.0) + 0.002 * t_prev[j]
                 } else {
                     0.0
                 };
-                let hit = self.march(world, &ray, bounds, *t_prev * 0.998, t_pred);
-                *t_prev2 = if hit.is_some() { *t_prev } else { 0.0 };
-                let pix = v * ch;
-                let (rgb, z_opt) = match hit {
-                    Some(t) => {
-                        *t_prev = t;
-                        let px = o[0] + d[0] * t;
-                        let py = o[1] + d[1] * t;
-                        let cx = (((px - cm_o[0]) * cm_inv).max(0.0) as usize).min(cm.nx - 1);
-                        let cy = (((py - cm_o[1]) * cm_inv).max(0.0) as usize).min(cm.ny - 1);
-                        let class = cm.classes[cy * cm.nx + cx] as usize;
-                        let terrain = &world.terrains[class.min(last_terrain)];
-                        let grazing = (-d[2]).clamp(0.05, 1.0).sqrt();
-                        let footprint = t * inv_fx / grazing;
-                        let s = self.shade_at(hm, px, py);
-                        let c = if mono {
-                            let g = terrain.texture.sample_grey(px, py, footprint);
-                            [g, g, g]
-                        } else {
-                            terrain.texture.sample(px, py, footprint)
-                        };
-                        ([c[0] * s, c[1] * s, c[2] * s], t * inv_norm)
-                    }
-                    None => {
-                        let e = d[2].clamp(0.0, 1.0);
-                        let k = 1.0 - 0.25 * e;
-                        (
-                            [
-                                self.sky_rgb[0] * k,
-                                self.sky_rgb[1] * k,
-                                self.sky_rgb[2] * k,
-                            ],
-                            f32::INFINITY,
-                        )
-                    }
+                let t_guess = t_prev[j] * 0.998;
+                lane[j] = match self.probe_fast(hm, view, &ray, t_guess, t_pred) {
+                    Some(l) => l,
+                    None => self.probe(hm, &ray, view.bounds, t_guess, t_pred),
                 };
-                if with_depth {
-                    depth[v] = z_opt;
+            }
+            let row = &mut out[v * LANES..v * LANES + n];
+            for j in 0..n {
+                let l = &lane[j];
+                let hit = match l.state {
+                    LaneState::Sky => Hit::SKY,
+                    LaneState::Bracketed => Hit::bracketed(l.t, l.g, l.tp, l.gp),
+                    LaneState::Open => match self.march_on(hm, l) {
+                        Some(t) => Hit {
+                            t,
+                            ..Hit::default()
+                        },
+                        None => Hit::SKY,
+                    },
+                };
+                let is_hit = hit.t < f32::INFINITY;
+                t_prev2[j] = if is_hit { t_prev[j] } else { 0.0 };
+                if is_hit {
+                    t_prev[j] = hit.t;
                 }
-                let key = mix64(noise_key ^ mix64(((v as u64) << 20) ^ u as u64));
-                if mono {
-                    let g = if hit.is_some() {
-                        rgb[0]
-                    } else {
-                        0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2]
-                    };
-                    bytes[pix] = quantise(g + self.noise(key, 0));
+                row[j] = hit;
+            }
+        }
+    }
+
+    /// Colours (and depths) of the rows `v0..` that `bytes` covers, from the hit distances.
+    #[allow(clippy::too_many_arguments)]
+    fn shade_rows(
+        &self,
+        world: &World,
+        view: &View,
+        hits: &[Hit],
+        v0: usize,
+        bytes: &mut [u8],
+        mut depth: Option<&mut [f32]>,
+        encoding: Encoding,
+        noise_key: u64,
+    ) {
+        let w = view.width;
+        let h = view.height;
+        let ch = encoding.channels();
+        let mono = encoding == Encoding::Mono8;
+        let hm = &world.heightmap;
+        let cm = &world.class_map;
+        let cm_inv = (1.0 / cm.resolution_m) as f32;
+        let cm_o = [cm.origin_m[0] as f32, cm.origin_m[1] as f32];
+        let o = view.o;
+        let n_terrains = world.terrains.len() as u8;
+        // Per row, in phases of independent per-pixel work (each pixel's chain of dependent
+        // lookups is long, so the CPU overlaps pixels only across short loops): ground point
+        // and footprint, then class and shading, then texture, then noise.
+        let mut pts = vec![[0f32; 3]; w];
+        let mut class = vec![0u8; w];
+        let mut shade = vec![0f32; w];
+        let mut rgb = vec![[0f32; 3]; w];
+        for (dv, row) in bytes.chunks_exact_mut(w * ch).enumerate() {
+            let v = v0 + dv;
+            let yc = view.row(v as f32);
+            for u in 0..w {
+                let hit = hits[((u / LANES) * h + v) * LANES + u % LANES];
+                let (d, inv_norm) = view.direction(&view.column(u as f32), yc);
+                let z_opt = if hit.t < f32::INFINITY {
+                    let t = hit.refined(hm, &Ray { o, d });
+                    let grazing = (-d[2]).clamp(0.05, 1.0).sqrt();
+                    pts[u] = [o[0] + d[0] * t, o[1] + d[1] * t, t * view.inv_fx / grazing];
+                    class[u] = 0;
+                    t * inv_norm
                 } else {
+                    let k = 1.0 - 0.25 * d[2].clamp(0.0, 1.0);
+                    let sky = self.sky_rgb;
+                    rgb[u] = if mono {
+                        [0.299 * sky[0] * k + 0.587 * sky[1] * k + 0.114 * sky[2] * k; 3]
+                    } else {
+                        [sky[0] * k, sky[1] * k, sky[2] * k]
+                    };
+                    class[u] = u8::MAX;
+                    f32::INFINITY
+                };
+                if let Some(dep) = depth.as_deref_mut() {
+                    dep[dv * w + u] = z_opt;
+                }
+            }
+            for u in 0..w {
+                if class[u] != u8::MAX {
+                    let [px, py, _] = pts[u];
+                    let cx = (((px - cm_o[0]) * cm_inv).max(0.0) as usize).min(cm.nx - 1);
+                    let cy = (((py - cm_o[1]) * cm_inv).max(0.0) as usize).min(cm.ny - 1);
+                    class[u] = cm.classes[cy * cm.nx + cx].min(n_terrains - 1);
+                    shade[u] = self.shade_at(hm, px, py);
+                }
+            }
+            for u in 0..w {
+                if let Some(terrain) = world.terrains.get(class[u] as usize) {
+                    let [px, py, footprint] = pts[u];
+                    let s = shade[u];
+                    rgb[u] = if mono {
+                        let g = terrain.texture.sample_grey(px, py, footprint) * s;
+                        [g, g, g]
+                    } else {
+                        let c = terrain.texture.sample(px, py, footprint);
+                        [c[0] * s, c[1] * s, c[2] * s]
+                    };
+                }
+            }
+            let key = noise_key ^ ((v as u64) << 20);
+            if mono {
+                for (u, p) in row.iter_mut().enumerate() {
+                    let noise = self.noise(mix64(key | u as u64));
+                    *p = quantise(rgb[u][0] + noise[0]);
+                }
+            } else {
+                for (u, p) in row.chunks_exact_mut(3).enumerate() {
+                    let noise = self.noise(mix64(key | u as u64));
                     for c in 0..3 {
-                        bytes[pix + c] = quantise(rgb[c] + self.noise(key, c as u32));
+                        p[c] = quantise(rgb[u][c] + noise[c]);
                     }
                 }
             }
         }
-        out
     }
 
-    /// Triangular pixel noise with the configured standard deviation (grey levels).
-    #[inline]
-    fn noise(&self, key: u64, channel: u32) -> f32 {
-        if self.noise_std_dn <= 0.0 {
-            return 0.0;
-        }
-        let h = mix64(key ^ (channel as u64).wrapping_mul(0x9E37_79B9));
-        let a = (h & 0xFFFF_FFFF) as f32 / 4_294_967_296.0;
-        let b = (h >> 32) as f32 / 4_294_967_296.0;
-        (a + b - 1.0) * self.noise_std_dn * 2.449_489_8
+    /// Triangular pixel noise with the configured standard deviation (grey levels) for three
+    /// channels, from one 64-bit hash: each channel sums two 10-bit uniforms.
+    #[inline(always)]
+    fn noise(&self, hash: u64) -> [f32; 3] {
+        let tri = |k: u32| {
+            let a = (hash >> (20 * k)) & 1023;
+            let b = (hash >> (20 * k + 10)) & 1023;
+            (a + b) as i32 - 1023
+        };
+        let s = self.noise_scale;
+        [tri(0) as f32 * s, tri(1) as f32 * s, tri(2) as f32 * s]
     }
 
     #[inline]
-    fn shade_at(&self, hm: &crate::terrain::Heightmap, x: f32, y: f32) -> f32 {
+    fn shade_at(&self, hm: &Heightmap, x: f32, y: f32) -> f32 {
         let inv = self.shade_inv_res;
         let fx = ((x - hm.origin_m[0] as f32) * inv).clamp(0.0, (hm.nx - 1) as f32 - 1e-3);
         let fy = ((y - hm.origin_m[1] as f32) * inv).clamp(0.0, (hm.ny - 1) as f32 - 1e-3);
@@ -335,24 +371,61 @@ impl Renderer {
         a + (b - a) * ty
     }
 
-    /// Distance along the (unit) ray to the ground, or None for sky.
-    #[inline]
-    fn march(
+    /// The common case of [`Self::probe`] without its divisions: from a camera inside the
+    /// world, a start point under the highest terrain above the ground and a predicted hit
+    /// inside the world and range below it bracket the hit. None when that does not hold.
+    #[inline(always)]
+    fn probe_fast(
         &self,
-        world: &World,
+        hm: &Heightmap,
+        view: &View,
+        ray: &Ray,
+        t: f32,
+        t_pred: f32,
+    ) -> Option<Lane> {
+        let (o, d, b) = (ray.o, ray.d, view.bounds);
+        if !(view.inside
+            && t_pred > t
+            && t_pred < self.max_range_m
+            && o[2] + d[2] * t <= hm.max_height_m)
+        {
+            return None;
+        }
+        let xp = o[0] + d[0] * t_pred;
+        let yp = o[1] + d[1] * t_pred;
+        if !(xp > b[0] && xp < b[2] && yp > b[1] && yp < b[3]) {
+            return None;
+        }
+        let g = gap(hm, ray, t);
+        let gp = gap(hm, ray, t_pred);
+        (g >= 0.0 && gp <= 0.0).then_some(Lane {
+            ray: *ray,
+            state: LaneState::Bracketed,
+            t,
+            g,
+            has_probe: true,
+            tp: t_pred,
+            gp,
+            ..Lane::default()
+        })
+    }
+
+    /// Bounds of a (unit) ray's search and its first two probes: at the start point (just
+    /// short of the previous row's hit) and at the predicted hit.
+    #[inline(always)]
+    fn probe(
+        &self,
+        hm: &Heightmap,
         ray: &Ray,
         bounds: [f32; 4],
         t_guess: f32,
         t_pred: f32,
-    ) -> Option<f32> {
-        let hm = &world.heightmap;
-        let (ox, oy) = (hm.origin_m[0] as f32, hm.origin_m[1] as f32);
+    ) -> Lane {
         let o = ray.o;
         let d = ray.d;
-        let gap = |t: f32| -> f32 {
-            let x = o[0] + d[0] * t;
-            let y = o[1] + d[1] * t;
-            o[2] + d[2] * t - hm.height_f32(x, y, ox, oy)
+        let mut lane = Lane {
+            ray: *ray,
+            ..Lane::default()
         };
         // Far limit: leaving the world rectangle, or the max range.
         let mut t_far = self.max_range_m;
@@ -367,83 +440,77 @@ impl Renderer {
         let dxy = (d[0] * d[0] + d[1] * d[1]).sqrt();
         let rate = -d[2] + hm.max_gradient * dxy;
         if rate <= 1e-6 && o[2] > hm.max_height_m {
-            return None;
+            return lane;
         }
         // Earliest possible hit: where the ray drops to the highest terrain.
         let t_min = if o[2] > hm.max_height_m {
             if d[2] >= 0.0 {
-                return None;
+                return lane;
             }
             (o[2] - hm.max_height_m) / -d[2]
         } else {
             0.0
         };
-        // Bracket refinement: secant steps, then linear interpolation of the last bracket.
-        let refine = |mut ta: f32, mut ga: f32, mut tb: f32, mut gb: f32| -> f32 {
-            for _ in 0..SECANT_ITERS {
-                let tm = ta + (tb - ta) * ga / (ga - gb);
-                let gm = gap(tm);
-                if gm > 0.0 {
-                    ta = tm;
-                    ga = gm;
-                } else {
-                    tb = tm;
-                    gb = gm;
-                }
-            }
-            let denom = ga - gb;
-            if denom > 1e-9 {
-                ta + (tb - ta) * ga / denom
-            } else {
-                tb
-            }
-        };
-        let mut t = t_guess.max(t_min);
-        let mut g = gap(t);
-        // The predicted hit is probed independently of the guess (the two lookups overlap): if
-        // it lies under the ground it closes the bracket at once; otherwise the march goes on
-        // from it (a gap of a pixel's spacing is not searched, like the step floor below).
-        let probe = if t_pred > t && t_pred < t_far {
-            Some((t_pred, gap(t_pred)))
+        lane.t_far = t_far;
+        lane.t_min = t_min;
+        lane.inv_rate = if rate > 1e-6 {
+            1.0 / rate
         } else {
-            None
+            f32::INFINITY
         };
+        lane.t = t_guess.max(t_min);
+        lane.g = gap(hm, ray, lane.t);
+        // The predicted hit is probed independently of the guess (the two lookups overlap).
+        lane.has_probe = t_pred > lane.t && t_pred < t_far;
+        if lane.has_probe {
+            lane.tp = t_pred;
+            lane.gp = gap(hm, ray, t_pred);
+        }
+        lane.state = if lane.g >= 0.0 && lane.has_probe && lane.gp <= 0.0 {
+            LaneState::Bracketed
+        } else {
+            LaneState::Open
+        };
+        lane
+    }
+
+    /// Distance along the ray to the ground, or None for sky, for a lane whose first probes
+    /// did not bracket the hit: marches on with conservative steps.
+    fn march_on(&self, hm: &Heightmap, lane: &Lane) -> Option<f32> {
+        let ray = &lane.ray;
+        let (t_min, t_far) = (lane.t_min, lane.t_far);
+        let mut t = lane.t;
+        let mut g = lane.g;
         if g >= 0.0 {
-            if let Some((tp, gp)) = probe {
-                if gp <= 0.0 {
-                    return Some(refine(t, g, tp, gp));
-                }
-                t = tp;
-                g = gp;
+            // Otherwise the march goes on from the probe (a gap of a pixel's spacing is not
+            // searched, like the step floor below).
+            if lane.has_probe {
+                t = lane.tp;
+                g = lane.gp;
             }
         } else {
             // The guess is under the ground (columns are not exactly vertical planes): back
             // off a little, then restart from the camera.
             t = (0.9 * t).max(t_min);
-            g = gap(t);
+            g = gap(hm, ray, t);
             if g < 0.0 {
                 t = t_min;
-                g = gap(t);
+                g = gap(hm, ray, t);
                 if g < 0.0 {
                     return Some(t.max(1e-3));
                 }
             }
         }
-        let inv_rate = if rate > 1e-6 {
-            1.0 / rate
-        } else {
-            f32::INFINITY
-        };
         for _ in 0..MAX_STEPS {
             if t >= t_far {
                 return None;
             }
-            let step = g * inv_rate;
+            let step = g * lane.inv_rate;
             let step = step.max(0.004 * t + 0.002);
             let t1 = (t + step).min(t_far);
-            let g1 = gap(t1);
+            let g1 = gap(hm, ray, t1);
             if g1 <= 0.0 {
-                return Some(refine(t, g, t1, g1));
+                return Some(refine(hm, ray, t, g, t1, g1));
             }
             if t1 >= t_far {
                 return None;
@@ -455,7 +522,418 @@ impl Renderer {
     }
 }
 
+/// Per-view constants: camera centre and rotation in odom, intrinsics, world bounds.
+struct View {
+    r: [[f32; 3]; 3],
+    o: [f32; 3],
+    bounds: [f32; 4],
+    inv_fx: f32,
+    inv_fy: f32,
+    cx: f32,
+    cy: f32,
+    width: usize,
+    height: usize,
+    /// Whether the camera is inside the world rectangle (in x, y).
+    inside: bool,
+}
+
+impl View {
+    fn new(world: &World, intr: &Intrinsics, odom_from_optical: &Isometry3<f64>) -> Self {
+        let rot = odom_from_optical.rotation.to_rotation_matrix();
+        let m = rot.matrix();
+        let r: [[f32; 3]; 3] = [
+            [m[(0, 0)] as f32, m[(0, 1)] as f32, m[(0, 2)] as f32],
+            [m[(1, 0)] as f32, m[(1, 1)] as f32, m[(1, 2)] as f32],
+            [m[(2, 0)] as f32, m[(2, 1)] as f32, m[(2, 2)] as f32],
+        ];
+        let t = odom_from_optical.translation.vector;
+        let b = world.heightmap.bounds_m();
+        let inside = t.x > b[0] && t.x < b[2] && t.y > b[1] && t.y < b[3];
+        Self {
+            inside,
+            r,
+            o: [t.x as f32, t.y as f32, t.z as f32],
+            bounds: [b[0] as f32, b[1] as f32, b[2] as f32, b[3] as f32],
+            inv_fx: 1.0 / intr.fx_px as f32,
+            inv_fy: 1.0 / intr.fy_px as f32,
+            cx: intr.cx_px as f32,
+            cy: intr.cy_px as f32,
+            width: intr.width as usize,
+            height: intr.height as usize,
+        }
+    }
+
+    /// A column's part of the odom direction r * (xc, yc, 1) (everything but yc).
+    #[inline(always)]
+    fn column(&self, u: f32) -> [f32; 3] {
+        let r = &self.r;
+        let xc = (u - self.cx) * self.inv_fx;
+        [
+            r[0][0] * xc + r[0][2],
+            r[1][0] * xc + r[1][2],
+            r[2][0] * xc + r[2][2],
+        ]
+    }
+
+    /// Optical y of a row at unit depth.
+    #[inline(always)]
+    fn row(&self, v: f32) -> f32 {
+        (v - self.cy) * self.inv_fy
+    }
+
+    /// Unit direction in odom of a pixel, and z_cam per unit distance (1 / |(xc, yc, 1)|).
+    #[inline(always)]
+    fn direction(&self, col: &[f32; 3], yc: f32) -> ([f32; 3], f32) {
+        let r = &self.r;
+        let mut d = [
+            col[0] + r[0][1] * yc,
+            col[1] + r[1][1] * yc,
+            col[2] + r[2][1] * yc,
+        ];
+        let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let inv_norm = 1.0 / norm;
+        for dk in d.iter_mut() {
+            *dk *= inv_norm;
+        }
+        (d, inv_norm)
+    }
+}
+
+/// Where one lane's march stands after its first probes.
+#[derive(Clone, Copy, Default, PartialEq)]
+enum LaneState {
+    /// No hit possible (the ray leaves upwards above the highest terrain).
+    #[default]
+    Sky,
+    /// The start point is above the ground and the predicted hit below it.
+    Bracketed,
+    /// Neither: march on.
+    Open,
+}
+
+/// One column's ray of the current row and its probes (distances m, gaps m).
+#[derive(Clone, Copy, Default)]
+struct Lane {
+    ray: Ray,
+    state: LaneState,
+    t_min: f32,
+    t_far: f32,
+    inv_rate: f32,
+    /// Start point and its gap.
+    t: f32,
+    g: f32,
+    /// Whether the predicted hit was probed; the prediction and its gap.
+    has_probe: bool,
+    tp: f32,
+    gp: f32,
+}
+
+/// A pixel's hit distance from the march (m; infinite for sky) and, for a hit interpolated in
+/// a bracket, what the shading pass needs for one Newton step off the march's critical path.
+#[derive(Clone, Copy, Default)]
+struct Hit {
+    t: f32,
+    /// Distance per metre of gap along the bracket's chord (0: already refined).
+    dt_per_gap: f32,
+    /// Largest correction (m): the bracket's width.
+    max_step: f32,
+}
+
+impl Hit {
+    const SKY: Hit = Hit {
+        t: f32::INFINITY,
+        dt_per_gap: 0.0,
+        max_step: 0.0,
+    };
+
+    /// Linear interpolation of the zero of the gap in a bracket (a above, b below the ground).
+    #[inline(always)]
+    fn bracketed(ta: f32, ga: f32, tb: f32, gb: f32) -> Self {
+        let denom = ga - gb;
+        if denom > 1e-9 {
+            let dt_per_gap = (tb - ta) / denom;
+            Hit {
+                t: ta + ga * dt_per_gap,
+                dt_per_gap,
+                max_step: tb - ta,
+            }
+        } else {
+            Hit {
+                t: tb,
+                ..Hit::default()
+            }
+        }
+    }
+
+    /// The hit after one secant step along the bracket's chord from the interpolated point.
+    #[inline(always)]
+    fn refined(&self, hm: &Heightmap, ray: &Ray) -> f32 {
+        if self.dt_per_gap == 0.0 {
+            return self.t;
+        }
+        let g = gap(hm, ray, self.t);
+        self.t + (g * self.dt_per_gap).clamp(-self.max_step, self.max_step)
+    }
+}
+
+/// Height of a ray above the ground (m) at distance `t` (m).
+#[inline(always)]
+fn gap(hm: &Heightmap, ray: &Ray, t: f32) -> f32 {
+    let (o, d) = (ray.o, ray.d);
+    let x = o[0] + d[0] * t;
+    let y = o[1] + d[1] * t;
+    o[2] + d[2] * t - hm.height_f32(x, y, hm.origin_m[0] as f32, hm.origin_m[1] as f32)
+}
+
+/// Linear interpolation of the zero of the gap in a bracket (a above, b below the ground).
+#[inline(always)]
+fn interpolate(ta: f32, ga: f32, tb: f32, gb: f32) -> f32 {
+    let denom = ga - gb;
+    if denom > 1e-9 {
+        ta + (tb - ta) * ga / denom
+    } else {
+        tb
+    }
+}
+
+/// Bracket refinement: one secant step, then linear interpolation of the last bracket.
+fn refine(hm: &Heightmap, ray: &Ray, ta: f32, ga: f32, tb: f32, gb: f32) -> f32 {
+    let tm = ta + (tb - ta) * ga / (ga - gb);
+    let gm = gap(hm, ray, tm);
+    if gm > 0.0 {
+        interpolate(tm, gm, tb, gb)
+    } else {
+        interpolate(ta, ga, tm, gm)
+    }
+}
+
 #[inline]
 fn quantise(v: f32) -> u8 {
     (v.clamp(0.0, 255.0) + 0.5) as u8
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use std::path::PathBuf;
+
+    use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
+
+    use super::*;
+    use crate::config::{SlipCurve, WorldConfig};
+    use crate::terrain::ClassMap;
+    use crate::texture::Texture;
+    use crate::world::Terrain;
+
+    fn pattern_texture(seed: u64, flat: Option<u8>) -> Texture {
+        let (w, h) = (128, 128);
+        let data: Vec<u8> = (0..w * h * 3)
+            .map(|i| flat.unwrap_or((mix64(seed ^ i as u64) >> 56) as u8))
+            .collect();
+        Texture::from_rgb8(w, h, &data, 0.5, 1.0).unwrap()
+    }
+
+    /// A 20 m x 20 m world of rolling hills (up to ~17 deg) with two terrains in stripes.
+    fn hilly_world(flat_texture: Option<u8>) -> World {
+        let (nx, res) = (201, 0.1);
+        let heights: Vec<f32> = (0..nx * nx)
+            .map(|k| {
+                let (x, y) = ((k % nx) as f32 * 0.1, (k / nx) as f32 * 0.1);
+                if flat_texture.is_some() {
+                    0.0
+                } else {
+                    0.5 * (0.6 * x).sin() * (0.4 * y).cos() + 0.05 * (3.0 * x + 2.0 * y).sin()
+                }
+            })
+            .collect();
+        let hm = Heightmap::from_heights([-10.0, -10.0], res, nx, nx, heights);
+        let classes: Vec<u8> = (0..200 * 200).map(|k| ((k % 200) / 40 % 2) as u8).collect();
+        let terrain = |name: &str, seed| Terrain {
+            name: name.into(),
+            texture: pattern_texture(seed, flat_texture),
+            slip: SlipCurve::Polynomial {
+                coeffs_pct: vec![0.0],
+            },
+        };
+        World {
+            config: WorldConfig::default(),
+            base_dir: PathBuf::from("."),
+            heightmap: hm,
+            class_map: ClassMap {
+                origin_m: [-10.0, -10.0],
+                resolution_m: 0.1,
+                nx: 200,
+                ny: 200,
+                classes,
+            },
+            terrains: vec![terrain("a", 1), terrain("b", 2)],
+        }
+    }
+
+    /// The rover's camera (1 m up, pitched 35 deg down) at (x, y), looking along +x rotated by
+    /// `yaw_rad`.
+    fn camera_pose(x: f64, y: f64, z: f64, yaw_rad: f64) -> Isometry3<f64> {
+        let r_opt = Rotation3::from_matrix_unchecked(Matrix3::new(
+            0.0, 0.0, 1.0, //
+            -1.0, 0.0, 0.0, //
+            0.0, -1.0, 0.0,
+        ));
+        let r = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw_rad)
+            * Rotation3::from_axis_angle(&Vector3::y_axis(), 35f64.to_radians())
+            * r_opt;
+        Isometry3::from_parts(
+            Translation3::new(x, y, z),
+            UnitQuaternion::from_rotation_matrix(&r),
+        )
+    }
+
+    fn camera(width: u32, height: u32, noise_std_dn: f64) -> CameraConfig {
+        CameraConfig {
+            width,
+            height,
+            noise_std_dn,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn output_does_not_depend_on_the_thread_count() {
+        let world = hilly_world(None);
+        let cam = camera(97, 61, 2.0);
+        let renderer = Renderer::new(&world, &cam);
+        let intr = Intrinsics::from_config(&cam);
+        let pose = camera_pose(-2.0, 1.0, 1.3, 0.3);
+        let render = |threads: usize, enc: Encoding| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| renderer.render(&world, &intr, &pose, enc, 42, true))
+        };
+        for enc in [Encoding::Rgb8, Encoding::Mono8] {
+            let one = render(1, enc);
+            let three = render(3, enc);
+            assert_eq!(one, three, "{enc:?}");
+            assert_eq!(one.data.len(), 97 * 61 * enc.channels());
+        }
+        // Another noise key changes the pixels.
+        let other = renderer.render(&world, &intr, &pose, Encoding::Mono8, 43, false);
+        assert_ne!(other.data, render(1, Encoding::Mono8).data);
+    }
+
+    /// The marched depth agrees with a fine-step reference (step 2 mm, then bisection) on
+    /// rough hills: all but a few far grazing pixels (where the march's step floor skips thin
+    /// crests, as it always did) within 0.1 %; occlusion edges are skipped.
+    #[test]
+    fn depth_matches_a_fine_reference_march_on_hills() {
+        let world = hilly_world(None);
+        let hm = &world.heightmap;
+        let cam = camera(160, 120, 0.0);
+        let renderer = Renderer::new(&world, &cam);
+        let intr = Intrinsics::from_config(&cam);
+        for (k, pose) in [
+            camera_pose(-6.0, 0.0, 1.4, 0.0),
+            camera_pose(3.0, -4.0, 1.6, 2.0),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let img = renderer.render(&world, &intr, pose, Encoding::Mono8, 1, true);
+            let depth = img.depth_m.unwrap();
+            let (mut n, mut n_off, mut sum) = (0usize, 0usize, 0f64);
+            for v in 0..120 {
+                for u in 0..160 {
+                    // Reference in f64 from the public heightmap lookup.
+                    let dir_cam = Vector3::new(
+                        (u as f64 - intr.cx_px) / intr.fx_px,
+                        (v as f64 - intr.cy_px) / intr.fy_px,
+                        1.0,
+                    );
+                    let inv_norm = 1.0 / dir_cam.norm();
+                    let d = pose.rotation * (dir_cam * inv_norm);
+                    let o = pose.translation.vector;
+                    let gap = |t: f64| {
+                        let p = o + d * t;
+                        p.z - hm.height_m(p.x, p.y)
+                    };
+                    let (mut t, step) = (0.01f64, 0.002f64);
+                    while t < 30.0 && gap(t + step) > 0.0 {
+                        t += step;
+                    }
+                    let z = depth[v * 160 + u];
+                    if t >= 30.0 {
+                        continue;
+                    }
+                    let (mut a, mut b) = (t, t + step);
+                    for _ in 0..30 {
+                        let m = 0.5 * (a + b);
+                        if gap(m) > 0.0 {
+                            a = m;
+                        } else {
+                            b = m;
+                        }
+                    }
+                    let z_ref = (a * inv_norm) as f32;
+                    let err = (z - z_ref).abs() / z_ref;
+                    // Occlusion edges (the reference found a nearer crest) are skipped.
+                    if err > 0.05 {
+                        continue;
+                    }
+                    n += 1;
+                    if err > 1e-3 {
+                        n_off += 1;
+                    }
+                    sum += err as f64;
+                }
+            }
+            let mean = sum / n as f64;
+            eprintln!("pose {k}: {n} pixels, {n_off} off by > 0.1 %, mean error {mean:.2e}");
+            assert!(
+                n > 160 * 120 * 9 / 10,
+                "pose {k}: only {n} comparable pixels"
+            );
+            assert!(
+                n_off * 50 < n,
+                "pose {k}: {n_off} of {n} pixels off by > 0.1 %"
+            );
+            assert!(mean < 3e-4, "pose {k}: mean relative depth error {mean}");
+        }
+    }
+
+    /// On a flat uniform grey plane the pixel noise has the configured std and zero mean.
+    #[test]
+    fn pixel_noise_has_the_configured_std() {
+        let world = hilly_world(Some(120));
+        for (enc, ch) in [(Encoding::Rgb8, 3), (Encoding::Mono8, 1)] {
+            let cam = camera(200, 150, 3.0);
+            let mut renderer = Renderer::new(&world, &cam);
+            renderer.sky_rgb = [120.0; 3];
+            let intr = Intrinsics::from_config(&cam);
+            let pose = camera_pose(0.0, 0.0, 1.0, 0.0);
+            let img = renderer.render(&world, &intr, &pose, enc, 7, false);
+            let n = img.data.len() as f64;
+            assert_eq!(n as usize, 200 * 150 * ch);
+            let mean = img.data.iter().map(|&p| p as f64).sum::<f64>() / n;
+            let var = img
+                .data
+                .iter()
+                .map(|&p| (p as f64 - mean).powi(2))
+                .sum::<f64>()
+                / n;
+            // Flat ground is lit with shade 1; quantisation adds about 1/12.
+            assert!((mean - 120.0).abs() < 0.1, "{enc:?} mean {mean}");
+            assert!((var - 9.0 - 1.0 / 12.0).abs() < 0.4, "{enc:?} var {var}");
+            if ch == 3 {
+                // Channels carry independent noise.
+                let cov = img
+                    .data
+                    .chunks_exact(3)
+                    .map(|p| (p[0] as f64 - mean) * (p[1] as f64 - mean))
+                    .sum::<f64>()
+                    / (n / 3.0);
+                assert!(cov.abs() < 0.3, "covariance {cov}");
+            }
+        }
+    }
 }

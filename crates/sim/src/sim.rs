@@ -2,6 +2,7 @@
 //! stamp order (ties in a fixed topic order), deterministically for a seed.
 
 use std::collections::VecDeque;
+use std::sync::mpsc;
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
@@ -25,7 +26,7 @@ use slipmap_msgs::RosMessage;
 
 use crate::config::{Encoding, SensorsConfig};
 use crate::error::{invalid, Result, SimError};
-use crate::render::{Intrinsics, Renderer};
+use crate::render::{Intrinsics, RenderedImage, Renderer};
 use crate::rover::{Rover, RoverState};
 use crate::terrain::mix64;
 use crate::topics;
@@ -304,11 +305,49 @@ impl CellTrace {
     }
 }
 
+/// Stereo frames rendered ahead of the message stream: while the consumer encodes and writes
+/// one frame, the next ones render on the rayon pool.
+const RENDER_AHEAD: usize = 2;
+
+/// Which image of a pending stereo frame a queued message waits for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    Left,
+    Right,
+}
+
+/// A stereo frame being rendered on the rayon pool, then its pixels until both are taken.
+struct PendingFrame {
+    rx: mpsc::Receiver<[RenderedImage; 2]>,
+    images: Option<[Vec<u8>; 2]>,
+}
+
+/// Renders the left and right views of a frame (each parallel over the image, the two side by
+/// side).
+fn render_pair(
+    renderer: &Renderer,
+    world: &World,
+    intr: &Intrinsics,
+    poses: &[Isometry3<f64>; 2],
+    keys: [u64; 2],
+    encoding: Encoding,
+) -> [RenderedImage; 2] {
+    let (left, right) = rayon::join(
+        || renderer.render(world, intr, &poses[0], encoding, keys[0], false),
+        || renderer.render(world, intr, &poses[1], encoding, keys[1], false),
+    );
+    [left, right]
+}
+
 /// The simulator: world, rover, sensor models; yields messages in stamp order.
+///
+/// With the camera on, the simulation runs up to `RENDER_AHEAD` (2) stereo frames ahead of the
+/// returned messages so that rendering overlaps writing; the images are pure functions of the
+/// seed, frame and pose, so the output does not depend on the thread schedule.
 pub struct Simulator {
     world: Arc<World>,
     params: SimParams,
-    renderer: Option<Renderer>,
+    renderer: Option<Arc<Renderer>>,
     intr: Intrinsics,
     base_from_left: Isometry3<f64>,
     base_from_right: Isometry3<f64>,
@@ -321,7 +360,8 @@ pub struct Simulator {
     tick: u64,
     n_ticks: u64,
     dt_ns: u64,
-    queue: VecDeque<SimMessage>,
+    queue: VecDeque<(SimMessage, Option<Side>)>,
+    pending: VecDeque<PendingFrame>,
     gyro_bias: Vector3<f64>,
     accel_bias: Vector3<f64>,
     imu_yaw_err: f64,
@@ -365,7 +405,7 @@ impl Simulator {
         );
         let base_from_right = base_from_left * Isometry3::translation(cam.baseline_m, 0.0, 0.0);
         let renderer = if cam.enabled {
-            Some(Renderer::new(&world, cam))
+            Some(Arc::new(Renderer::new(&world, cam)))
         } else {
             None
         };
@@ -387,6 +427,7 @@ impl Simulator {
             n_ticks,
             dt_ns,
             queue: VecDeque::new(),
+            pending: VecDeque::new(),
             gyro_bias,
             accel_bias,
             imu_yaw_err: 0.0,
@@ -431,7 +472,8 @@ impl Simulator {
         self.tick
     }
 
-    /// The rover's current true state.
+    /// The rover's true state at the latest simulated tick (with the camera on, the simulation
+    /// runs a few frames ahead of the messages returned so far).
     pub fn rover_state(&self) -> &RoverState {
         self.rover.state()
     }
@@ -475,22 +517,68 @@ impl Simulator {
 
     /// The next message in stamp order, or None when the run is over.
     pub fn next_message(&mut self) -> Option<SimMessage> {
+        // Run ahead so that the next frames render while earlier messages are written.
+        while self.pending.len() < RENDER_AHEAD
+            && self.renderer.is_some()
+            && self.tick < self.n_ticks
+        {
+            self.run_tick();
+        }
         while self.queue.is_empty() {
             if self.tick >= self.n_ticks {
                 return self.flush_cell();
             }
             self.run_tick();
         }
-        self.queue.pop_front()
+        let (mut msg, side) = self.queue.pop_front()?;
+        if let (Some(side), Payload::Image(img)) = (side, &mut msg.payload) {
+            img.data = self.take_image(side);
+        }
+        Some(msg)
+    }
+
+    /// The pixels of the oldest pending frame's image on `side` (waits for its rendering).
+    fn take_image(&mut self, side: Side) -> Vec<u8> {
+        let Some(frame) = self.pending.front_mut() else {
+            return Vec::new();
+        };
+        // The job always sends: a panic inside a `rayon::spawn` job aborts the process.
+        let images = frame.images.get_or_insert_with(|| {
+            frame
+                .rx
+                .recv()
+                .map(|[l, r]| [l.data, r.data])
+                .unwrap_or_default()
+        });
+        match side {
+            Side::Left => std::mem::take(&mut images[0]),
+            Side::Right => {
+                let data = std::mem::take(&mut images[1]);
+                self.pending.pop_front();
+                data
+            }
+        }
     }
 
     fn push(&mut self, topic: &'static str, stamp_ns: u64, latched: bool, payload: Payload) {
-        self.queue.push_back(SimMessage {
+        self.push_slot(topic, stamp_ns, latched, payload, None);
+    }
+
+    fn push_slot(
+        &mut self,
+        topic: &'static str,
+        stamp_ns: u64,
+        latched: bool,
+        payload: Payload,
+        side: Option<Side>,
+    ) {
+        let msg = SimMessage {
             topic,
             stamp_ns,
             latched,
             payload,
-        });
+        };
+        self.queue.push_back((msg, side));
     }
 
     fn every(&self, rate_hz: u32) -> bool {
@@ -891,30 +979,28 @@ impl Simulator {
     }
 
     fn emit_stereo(&mut self, st: &RoverState, s: &SensorsConfig, stamp: u64) {
-        let Some(renderer) = self.renderer.as_ref() else {
+        let Some(renderer) = self.renderer.clone() else {
             return;
         };
         let cam = &s.camera;
-        let left_pose = st.odom_from_base * self.base_from_left;
-        let right_pose = st.odom_from_base * self.base_from_right;
+        let poses = [
+            st.odom_from_base * self.base_from_left,
+            st.odom_from_base * self.base_from_right,
+        ];
         let key = mix64(self.image_seed ^ self.frame.wrapping_mul(0x2545_F491_4F6C_DD1D));
-        let left = renderer.render(
-            &self.world,
-            &self.intr,
-            &left_pose,
-            cam.encoding,
-            key,
-            false,
-        );
-        let right = renderer.render(
-            &self.world,
-            &self.intr,
-            &right_pose,
-            cam.encoding,
-            mix64(key ^ 0x77),
-            false,
-        );
+        let keys = [key, mix64(key ^ 0x77)];
         self.frame += 1;
+        // Render on the rayon pool; the image messages below wait for it when popped.
+        let (tx, rx) = mpsc::sync_channel(1);
+        let world = self.world.clone();
+        let intr = self.intr;
+        let encoding = cam.encoding;
+        rayon::spawn(move || {
+            let pair = render_pair(&renderer, &world, &intr, &poses, keys, encoding);
+            // The receiver is gone only when the simulator was dropped mid-run.
+            let _ = tx.send(pair);
+        });
+        self.pending.push_back(PendingFrame { rx, images: None });
         let info_l = camera_info(stamp, topics::LEFT_OPTICAL_FRAME, &self.intr, 0.0);
         let info_r = camera_info(
             stamp,
@@ -923,17 +1009,19 @@ impl Simulator {
             cam.baseline_m,
         );
         self.push(topics::LEFT_INFO, stamp, false, Payload::CameraInfo(info_l));
-        self.push(
+        let left = image_msg(
+            stamp,
+            topics::LEFT_OPTICAL_FRAME,
+            Vec::new(),
+            &self.intr,
+            cam.encoding,
+        );
+        self.push_slot(
             topics::LEFT_IMAGE,
             stamp,
             false,
-            Payload::Image(image_msg(
-                stamp,
-                topics::LEFT_OPTICAL_FRAME,
-                left.data,
-                &self.intr,
-                cam.encoding,
-            )),
+            Payload::Image(left),
+            Some(Side::Left),
         );
         self.push(
             topics::RIGHT_INFO,
@@ -941,17 +1029,19 @@ impl Simulator {
             false,
             Payload::CameraInfo(info_r),
         );
-        self.push(
+        let right = image_msg(
+            stamp,
+            topics::RIGHT_OPTICAL_FRAME,
+            Vec::new(),
+            &self.intr,
+            cam.encoding,
+        );
+        self.push_slot(
             topics::RIGHT_IMAGE,
             stamp,
             false,
-            Payload::Image(image_msg(
-                stamp,
-                topics::RIGHT_OPTICAL_FRAME,
-                right.data,
-                &self.intr,
-                cam.encoding,
-            )),
+            Payload::Image(right),
+            Some(Side::Right),
         );
     }
 }

@@ -208,7 +208,7 @@ impl Heightmap {
     }
 
     /// Fast f32 height lookup used by the renderer.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn height_f32(&self, x: f32, y: f32, ox: f32, oy: f32) -> f32 {
         let inv = self.inv_res;
         let fx = ((x - ox) * inv).clamp(0.0, self.fx_max);

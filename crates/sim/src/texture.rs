@@ -142,15 +142,19 @@ impl Texture {
     /// Mip level and bilinear taps (4 texel indices, fractions) for a ground point.
     #[inline]
     fn taps(&self, x_m: f32, y_m: f32, footprint_m: f32) -> (&Level, [usize; 4], f32, f32) {
-        let texels = footprint_m * self.texels_per_m;
-        let mut lvl = 0usize;
-        let mut scale = 1.0f32;
-        let mut t = texels;
-        while t > 1.5 && lvl + 1 < self.levels.len() {
-            t *= 0.5;
-            scale *= 0.5;
-            lvl += 1;
-        }
+        // The finest level whose texel covers the footprint (up to 1.5 texels): the number of
+        // halvings of the footprint in texels down to 1.5, from the exponent of its ratio.
+        let q = footprint_m * self.texels_per_m * (1.0 / 1.5);
+        let lvl = if q > 1.0 {
+            let bits = q.to_bits();
+            let exp = ((bits >> 23) & 0xff) as usize;
+            // ceil(log2(q)): the exponent, plus one unless q is a power of two.
+            let k = exp.saturating_sub(127) + usize::from(bits & 0x7f_ffff != 0);
+            k.min(self.levels.len() - 1)
+        } else {
+            0
+        };
+        let scale = f32::from_bits((127 - lvl as u32) << 23);
         let l = &self.levels[lvl];
         // Level coordinates; level texel k covers level-0 texels [k/scale, (k+1)/scale).
         let u = x_m * self.texels_per_m * scale - 0.5;

@@ -100,42 +100,129 @@ fn kernels(sigma: f64) -> Kernels {
     }
 }
 
-/// Correlate each row with `k` at columns `xs`; output is `h x xs.len()` row-major.
-fn hpass(src: &Plane, k: &[f32], radius: usize, xs: &[usize]) -> Vec<f32> {
-    let w = src.width_px;
-    let mut out = Vec::with_capacity(src.height_px * xs.len());
-    for row in src.data.chunks_exact(w) {
-        for &x in xs {
-            let v = if x >= radius && x + radius < w {
-                row[x - radius..=x + radius]
-                    .iter()
-                    .zip(k)
-                    .map(|(a, b)| a * b)
-                    .sum()
-            } else {
-                k.iter()
-                    .enumerate()
-                    .map(|(t, kv)| {
-                        let xi = (x + t).saturating_sub(radius).min(w - 1);
-                        kv * row[xi]
-                    })
-                    .sum()
-            };
-            out.push(v);
+/// Output columns per register block of the separable passes.
+const HL: usize = 8;
+
+/// Correlate each row with each of the `K` kernels (all of length `2 * radius + 1`) at the grid
+/// columns `xs` (arithmetic: `xs[i] = xs[0] + i * step`); outputs are `h x xs.len()` row-major,
+/// followed by [`HL`] zeros of slack (so [`vpass`] may read whole blocks).
+///
+/// Borders replicate the edge pixel. Each output is the sum over taps in ascending order,
+/// starting from -0.0 (as `Iterator::sum` does), so the result is bit-identical to a per-pixel
+/// dot product; blocks of [`HL`] output columns are accumulated in registers, so it vectorises.
+fn hpass<const K: usize>(
+    src: &Plane,
+    ks: [&[f32]; K],
+    radius: usize,
+    xs: &[usize],
+) -> [Vec<f32>; K] {
+    let (w, h, nx) = (src.width_px, src.height_px, xs.len());
+    let taps = 2 * radius + 1;
+    let mut out: [Vec<f32>; K] = std::array::from_fn(|_| vec![0.0f32; h * nx + HL]);
+    if nx == 0 || w == 0 {
+        return out;
+    }
+    let off = xs[0];
+    let step = if nx > 1 { xs[1] - xs[0] } else { 1 }.max(1);
+    debug_assert!(xs.iter().enumerate().all(|(i, &x)| x == off + i * step));
+    debug_assert!(ks.iter().all(|k| k.len() == taps));
+    // padded row: pad[c] = row[clamp(c - radius, 0, w - 1)]; the output at xs[i] and tap t
+    // reads pad[off + t + step * i], i.e. entry (off + t) / step + i of phase (off + t) % step
+    // of the padded row: contiguous in i
+    let plen = w + 2 * radius;
+    let phase_len = plen.div_ceil(step) + HL;
+    let mut pad = vec![0.0f32; plen];
+    let mut phases = vec![0.0f32; step * phase_len];
+    let starts: Vec<usize> = (0..taps)
+        .map(|t| {
+            let q = off + t;
+            (q % step) * phase_len + q / step
+        })
+        .collect();
+    for (ri, row) in src.data.chunks_exact(w).enumerate() {
+        pad[..radius].fill(row[0]);
+        pad[radius..radius + w].copy_from_slice(row);
+        pad[radius + w..].fill(row[w - 1]);
+        for (ph, dst) in phases.chunks_exact_mut(phase_len).enumerate() {
+            let from = pad.get(ph..).unwrap_or(&[]);
+            for (d, &v) in dst.iter_mut().zip(from.iter().step_by(step)) {
+                *d = v;
+            }
+        }
+        let base = ri * nx;
+        for c0 in (0..nx).step_by(HL) {
+            let mut acc = [[-0.0f32; HL]; K];
+            for (t, &st) in starts.iter().enumerate() {
+                mac_block(&mut acc, &ks, t, &phases[st + c0..st + c0 + HL]);
+            }
+            store_blocks(&mut out, &acc, base + c0, HL.min(nx - c0));
         }
     }
     out
 }
 
-/// Correlate columns of an `h x nx` buffer with `k` at rows `ys`; output `ys.len() x nx`.
-fn vpass(buf: &[f32], nx: usize, h: usize, k: &[f32], radius: usize, ys: &[usize]) -> Vec<f32> {
-    let mut out = vec![0.0f32; ys.len() * nx];
+/// One tap of the separable passes: `acc[k][i] += a[i] * ks[k][t]` for every kernel `k` and the
+/// [`HL`] inputs `a` of a block (products commute exactly, so the order of factors is free).
+#[inline(always)]
+fn mac_block<const K: usize>(acc: &mut [[f32; HL]; K], ks: &[&[f32]; K], t: usize, a: &[f32]) {
+    for (acck, k) in acc.iter_mut().zip(ks) {
+        let kv = k[t];
+        for (o, &v) in acck.iter_mut().zip(a) {
+            *o += v * kv;
+        }
+    }
+}
+
+/// Writes each kernel's block (first `len` values) at `at` of its output.
+#[inline(always)]
+fn store_blocks<const K: usize>(
+    out: &mut [Vec<f32>; K],
+    acc: &[[f32; HL]; K],
+    at: usize,
+    len: usize,
+) {
+    for (o, acck) in out.iter_mut().zip(acc) {
+        store(&mut o[at..], acck, len);
+    }
+}
+
+/// Writes the first `len` values of a block to the start of `dst` (a fixed-size copy for whole
+/// blocks, which compiles to vector moves instead of a `memcpy` call).
+fn store(dst: &mut [f32], block: &[f32; HL], len: usize) {
+    if len == HL {
+        dst[..HL].copy_from_slice(block);
+    } else {
+        dst[..len].copy_from_slice(&block[..len]);
+    }
+}
+
+/// Correlate columns of an `h x nx` buffer (with [`HL`] values of slack after it) with each of
+/// the `K` kernels at rows `ys`; outputs `ys.len() x nx`. Each output sums the taps in ascending
+/// order from 0.0.
+fn vpass<const K: usize>(
+    buf: &[f32],
+    nx: usize,
+    h: usize,
+    ks: [&[f32]; K],
+    radius: usize,
+    ys: &[usize],
+) -> [Vec<f32>; K] {
+    let mut out: [Vec<f32>; K] = std::array::from_fn(|_| vec![0.0f32; ys.len() * nx]);
+    if nx == 0 || h == 0 {
+        return out;
+    }
+    let taps = ks.first().map_or(0, |k| k.len());
+    debug_assert!(buf.len() >= h * nx + HL);
+    let mut rows = Vec::with_capacity(taps);
     for (oy, &y) in ys.iter().enumerate() {
-        let orow = &mut out[oy * nx..(oy + 1) * nx];
-        for (t, kv) in k.iter().enumerate() {
-            let yi = (y + t).saturating_sub(radius).min(h - 1);
-            let irow = &buf[yi * nx..(yi + 1) * nx];
-            orow.iter_mut().zip(irow).for_each(|(o, i)| *o += kv * i);
+        rows.clear();
+        rows.extend((0..taps).map(|t| (y + t).saturating_sub(radius).min(h - 1) * nx));
+        for c0 in (0..nx).step_by(HL) {
+            let mut acc = [[0.0f32; HL]; K];
+            for (t, &r0) in rows.iter().enumerate() {
+                mac_block(&mut acc, &ks, t, &buf[r0 + c0..r0 + c0 + HL]);
+            }
+            store_blocks(&mut out, &acc, oy * nx + c0, HL.min(nx - c0));
         }
     }
     out
@@ -154,8 +241,9 @@ pub(crate) fn smooth_on_grid(p: &Plane, sigma: f64, stride: usize) -> Vec<f32> {
     let k = kernels(sigma);
     let xs = grid(p.width_px, stride);
     let ys = grid(p.height_px, stride);
-    let h = hpass(p, &k.g0, k.radius, &xs);
-    vpass(&h, xs.len(), p.height_px, &k.g0, k.radius, &ys)
+    let [h] = hpass(p, [&k.g0], k.radius, &xs);
+    let [v] = vpass(&h, xs.len(), p.height_px, [&k.g0], k.radius, &ys);
+    v
 }
 
 struct Derivs {
@@ -170,16 +258,23 @@ struct Derivs {
 fn derivs(p: &Plane, sigma: f64, xs: &[usize], ys: &[usize], want_g: bool) -> Derivs {
     let k = kernels(sigma);
     let (nx, h, r) = (xs.len(), p.height_px, k.radius);
-    let h0 = hpass(p, &k.g0, r, xs);
-    let h1 = hpass(p, &k.g1, r, xs);
-    let h2 = hpass(p, &k.g2, r, xs);
+    let [h0, h1, h2] = hpass(p, [&k.g0, &k.g1, &k.g2], r, xs);
+    let (gy, gyy, g) = if want_g {
+        let [gy, gyy, g] = vpass(&h0, nx, h, [&k.g1, &k.g2, &k.g0], r, ys);
+        (gy, gyy, Some(g))
+    } else {
+        let [gy, gyy] = vpass(&h0, nx, h, [&k.g1, &k.g2], r, ys);
+        (gy, gyy, None)
+    };
+    let [gx, gxy] = vpass(&h1, nx, h, [&k.g0, &k.g1], r, ys);
+    let [gxx] = vpass(&h2, nx, h, [&k.g0], r, ys);
     Derivs {
-        gx: vpass(&h1, nx, h, &k.g0, r, ys),
-        gy: vpass(&h0, nx, h, &k.g1, r, ys),
-        gxx: vpass(&h2, nx, h, &k.g0, r, ys),
-        gyy: vpass(&h0, nx, h, &k.g2, r, ys),
-        gxy: vpass(&h1, nx, h, &k.g1, r, ys),
-        g: want_g.then(|| vpass(&h0, nx, h, &k.g0, r, ys)),
+        gx,
+        gy,
+        gxx,
+        gyy,
+        gxy,
+        g,
     }
 }
 
@@ -286,23 +381,26 @@ impl FilterBank {
         for (si, &sigma) in self.scales_px.iter().enumerate() {
             let d = derivs(plane, sigma, &xs, &ys, si == last);
             let (s1, s2) = (sigma as f32, (sigma * sigma) as f32);
-            for i in 0..n {
-                let (gx, gy, gxx, gyy, gxy) = (d.gx[i], d.gy[i], d.gxx[i], d.gyy[i], d.gxy[i]);
-                let mut emax = 0.0f32;
-                let mut bbest = 0.0f32;
-                for &(c, s) in &angles {
-                    let e = (c * gx + s * gy).abs();
-                    emax = emax.max(e);
-                    let b = c * c * gxx + 2.0 * c * s * gxy + s * s * gyy;
-                    if b.abs() > bbest.abs() {
-                        bbest = b;
-                    }
+            // max |edge| and the bar response of largest magnitude over orientations (first
+            // orientation wins ties), orientation-major so the pixel loops vectorise
+            let (gx, gy) = (&d.gx[..n], &d.gy[..n]);
+            let (gxx, gyy, gxy) = (&d.gxx[..n], &d.gyy[..n], &d.gxy[..n]);
+            let mut emax = vec![0.0f32; n];
+            let mut bbest = vec![0.0f32; n];
+            for &(c, s) in &angles {
+                let (cc, cs2, ss) = (c * c, 2.0 * c * s, s * s);
+                for (i, (em, bb)) in emax.iter_mut().zip(bbest.iter_mut()).enumerate() {
+                    let e = (c * gx[i] + s * gy[i]).abs();
+                    *em = em.max(e);
+                    let b = cc * gxx[i] + cs2 * gxy[i] + ss * gyy[i];
+                    *bb = if b.abs() > bb.abs() { b } else { *bb };
                 }
-                let row = &mut data[i * nf..(i + 1) * nf];
-                row[si] = s1 * emax;
-                row[ns + si] = s2 * bbest;
+            }
+            for (i, row) in data.chunks_exact_mut(nf).enumerate() {
+                row[si] = s1 * emax[i];
+                row[ns + si] = s2 * bbest[i];
                 if si == mid {
-                    row[2 * ns + 1] = s2 * (gxx + gyy);
+                    row[2 * ns + 1] = s2 * (gxx[i] + gyy[i]);
                 }
             }
             if let Some(g) = d.g {
@@ -347,6 +445,114 @@ mod tests {
             width_px: w,
             height_px: h,
             data,
+        }
+    }
+
+    /// Per-pixel horizontal correlation (the reference for the vectorised [`hpass`]).
+    fn hpass_ref(src: &Plane, k: &[f32], radius: usize, xs: &[usize]) -> Vec<f32> {
+        let w = src.width_px;
+        let mut out = Vec::with_capacity(src.height_px * xs.len());
+        for row in src.data.chunks_exact(w) {
+            for &x in xs {
+                let v = k
+                    .iter()
+                    .enumerate()
+                    .map(|(t, kv)| {
+                        let xi = (x + t).saturating_sub(radius).min(w - 1);
+                        row[xi] * kv
+                    })
+                    .sum();
+                out.push(v);
+            }
+        }
+        out
+    }
+
+    /// Per-row vertical correlation (the reference for the register-blocked [`vpass`]).
+    fn vpass_ref(
+        buf: &[f32],
+        nx: usize,
+        h: usize,
+        k: &[f32],
+        radius: usize,
+        ys: &[usize],
+    ) -> Vec<f32> {
+        let mut out = vec![0.0f32; ys.len() * nx];
+        for (oy, &y) in ys.iter().enumerate() {
+            let orow = &mut out[oy * nx..(oy + 1) * nx];
+            for (t, kv) in k.iter().enumerate() {
+                let yi = (y + t).saturating_sub(radius).min(h - 1);
+                let irow = &buf[yi * nx..(yi + 1) * nx];
+                orow.iter_mut().zip(irow).for_each(|(o, i)| *o += kv * i);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn blocked_vpass_is_bit_identical_to_row_sweeps() {
+        let mut state = 999u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        for (nx, h) in [(1usize, 1usize), (3, 2), (17, 5), (60, 80), (9, 40)] {
+            let mut buf: Vec<f32> = (0..nx * h).map(|_| next()).collect();
+            buf.extend([0.0; HL]);
+            for sigma in [0.5, 1.0, 4.0] {
+                let k = kernels(sigma);
+                for stride in [1usize, 2, 3] {
+                    let ys = grid(h, stride);
+                    let [a, b] = vpass(&buf, nx, h, [&k.g1, &k.g2], k.radius, &ys);
+                    for (got, kern) in [(a, &k.g1), (b, &k.g2)] {
+                        let want = vpass_ref(&buf, nx, h, kern, k.radius, &ys);
+                        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(
+                            bits(&got),
+                            bits(&want),
+                            "{nx}x{h} sigma {sigma} stride {stride}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn vectorised_hpass_is_bit_identical_to_per_pixel_sums() {
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        for (w, h) in [(1usize, 1usize), (3, 2), (17, 5), (120, 8), (40, 9)] {
+            let data = (0..w * h).map(|_| next()).collect();
+            let p = Plane {
+                width_px: w,
+                height_px: h,
+                data,
+            };
+            for sigma in [0.5, 1.0, 2.0, 4.0] {
+                let k = kernels(sigma);
+                for stride in [1usize, 2, 3, 5] {
+                    let xs = grid(w, stride);
+                    let [a, b, c] = hpass(&p, [&k.g0, &k.g1, &k.g2], k.radius, &xs);
+                    for (got, kern) in [(a, &k.g0), (b, &k.g1), (c, &k.g2)] {
+                        let want = hpass_ref(&p, kern, k.radius, &xs);
+                        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(got.len(), want.len() + HL);
+                        assert_eq!(
+                            bits(&got[..want.len()]),
+                            bits(&want),
+                            "{w}x{h} sigma {sigma} stride {stride}"
+                        );
+                    }
+                }
+            }
         }
     }
 

@@ -154,6 +154,9 @@ pub struct Isomap {
     /// (empty: raw MDS coordinates).
     #[serde(default)]
     out_affine: Vec<(f64, f64)>,
+    /// Training points laid out for the k-NN scan (built on first use).
+    #[serde(skip)]
+    blocks: BlockCache,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -178,7 +181,9 @@ fn dist(a: &[f64], b: &[f64]) -> f64 {
         .sqrt()
 }
 
-/// k nearest rows of `pts` (n x d) to `x`, excluding index `skip`, sorted by distance.
+/// k nearest rows of `pts` (n x d) to `x`, excluding index `skip`, sorted by distance
+/// (brute force; the reference for [`PointBlocks::knn`]).
+#[cfg(test)]
 fn knn(pts: &[f64], d: usize, x: &[f64], k: usize, skip: Option<usize>) -> Vec<(f64, usize)> {
     let mut all: Vec<(f64, usize)> = pts
         .chunks_exact(d)
@@ -198,6 +203,249 @@ fn knn(pts: &[f64], d: usize, x: &[f64], k: usize, skip: Option<usize>) -> Vec<(
     }
     all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     all.into_iter().map(|(d2, j)| (d2.sqrt(), j)).collect()
+}
+
+/// Training points per block of the vectorised distance scan.
+const PB: usize = 8;
+
+/// Points re-laid out for vectorised distance scans: blocks of [`PB`] points, each block
+/// dimension-major (`d x PB`, padding lanes zero), with every point's squared norm.
+/// [`PointBlocks::knn`] returns exactly what a per-point scan summing the squared coordinate
+/// differences in coordinate order returns (the brute-force `knn`).
+#[derive(Debug, Clone)]
+struct PointBlocks {
+    n: usize,
+    d: usize,
+    blocks: Vec<f64>,
+    /// Squared norm of every point.
+    norm2: Vec<f64>,
+    /// Largest norm.
+    max_norm: f64,
+}
+
+impl PointBlocks {
+    /// Blocks of the row-major `n x d` points `flat`.
+    fn new(flat: &[f64], d: usize) -> Self {
+        let n = flat.len() / d.max(1);
+        let mut blocks = vec![0.0; n.div_ceil(PB) * d * PB];
+        let mut norm2 = Vec::with_capacity(n);
+        for (j, p) in flat.chunks_exact(d.max(1)).enumerate() {
+            let (b, l) = (j / PB, j % PB);
+            for (t, &v) in p.iter().enumerate() {
+                blocks[(b * d + t) * PB + l] = v;
+            }
+            norm2.push(p.iter().map(|v| v * v).sum::<f64>());
+        }
+        let max_norm = norm2.iter().fold(0.0f64, |a, &v| a.max(v)).sqrt();
+        PointBlocks {
+            n,
+            d,
+            blocks,
+            norm2,
+            max_norm,
+        }
+    }
+
+    /// k nearest points to `x`, excluding index `skip`, sorted by (distance, index); returns
+    /// (distance, index) pairs. `flat` is the row-major copy of the points.
+    ///
+    /// Screens all points with |x|^2 + |p|^2 - 2 x.p (one multiply-add per coordinate), then
+    /// recomputes the exact squared distance, summed in coordinate order, of every point within
+    /// a rounding-error bound of the k-th screened value and ranks those: the same set, order
+    /// and distances as the brute-force scan.
+    fn knn(&self, flat: &[f64], x: &[f64], k: usize, skip: Option<usize>) -> Vec<(f64, usize)> {
+        if k == 0 || self.d == 0 {
+            return Vec::new();
+        }
+        let mut screened = [Vec::new()];
+        self.screen([x], &mut screened);
+        self.select(flat, x, &screened[0], k, skip)
+    }
+
+    /// [`PointBlocks::knn`] of two points at once (one sweep over the blocks serves both).
+    fn knn_pair(&self, flat: &[f64], xs: [&[f64]; 2], k: usize) -> [Vec<(f64, usize)>; 2] {
+        if k == 0 || self.d == 0 {
+            return [Vec::new(), Vec::new()];
+        }
+        let mut screened = [Vec::new(), Vec::new()];
+        self.screen(xs, &mut screened);
+        [
+            self.select(flat, xs[0], &screened[0], k, None),
+            self.select(flat, xs[1], &screened[1], k, None),
+        ]
+    }
+
+    /// Screening values |x|^2 + |p|^2 - 2 x.p of every point (padding lanes +inf), for each
+    /// of the `Q` queries. Requires `d > 0`.
+    fn screen<const Q: usize>(&self, xs: [&[f64]; Q], out: &mut [Vec<f64>; Q]) {
+        let d = self.d;
+        let len = self.blocks.len() / d;
+        for o in out.iter_mut() {
+            o.clear();
+            o.resize(len, f64::INFINITY);
+        }
+        let xx: [f64; Q] = std::array::from_fn(|q| xs[q].iter().map(|v| v * v).sum());
+        for (b, (blk, nrm)) in self
+            .blocks
+            .chunks_exact(d * PB)
+            .zip(self.norm2.chunks(PB))
+            .enumerate()
+        {
+            let dots: [[f64; PB]; Q] = if Q == 1 {
+                // two accumulator sets (even and odd coordinates) for instruction-level
+                // parallelism
+                let x = xs[0];
+                let mut a0 = [0.0f64; PB];
+                let mut a1 = [0.0f64; PB];
+                let cols = blk.chunks_exact(2 * PB);
+                let last = cols.remainder();
+                let xp = x.chunks_exact(2);
+                let xlast = xp.remainder();
+                for (c2, xt) in cols.zip(xp) {
+                    let (c0, c1) = c2.split_at(PB);
+                    for l in 0..PB {
+                        a0[l] += c0[l] * xt[0];
+                        a1[l] += c1[l] * xt[1];
+                    }
+                }
+                if let Some(&xt) = xlast.first() {
+                    for (a, &c) in a0.iter_mut().zip(last) {
+                        *a += c * xt;
+                    }
+                }
+                std::array::from_fn(|_| std::array::from_fn(|l| a0[l] + a1[l]))
+            } else {
+                let mut acc = [[0.0f64; PB]; Q];
+                for (t, col) in blk.chunks_exact(PB).enumerate() {
+                    for (aq, x) in acc.iter_mut().zip(&xs) {
+                        let xt = x[t];
+                        for (a, &c) in aq.iter_mut().zip(col) {
+                            *a += c * xt;
+                        }
+                    }
+                }
+                acc
+            };
+            for q in 0..Q {
+                for (l, &p2) in nrm.iter().enumerate() {
+                    out[q][b * PB + l] = xx[q] + p2 - 2.0 * dots[q][l];
+                }
+            }
+        }
+    }
+
+    /// The k nearest points to `x` from its screening values (see [`PointBlocks::knn`]).
+    fn select(
+        &self,
+        flat: &[f64],
+        x: &[f64],
+        screened: &[f64],
+        k: usize,
+        skip: Option<usize>,
+    ) -> Vec<(f64, usize)> {
+        let d = self.d;
+        let valid = |j: usize| j < self.n && Some(j) != skip;
+        let xx: f64 = x.iter().map(|v| v * v).sum();
+        // every term of the screening and of the exact distance is at most (|x| + |p|)^2 in
+        // magnitude; if that could overflow, rank by exact distances only
+        let scale = (xx.sqrt() + self.max_norm).powi(2);
+        if !(4.0 * scale).is_finite() {
+            return self.knn_exact(x, k, skip);
+        }
+        // |screened - exact| <= c (d + 4) eps (|x| + |p|)^2 for a small c; take c = 8
+        let bound = 8.0 * (d + 4) as f64 * f64::EPSILON * scale;
+        // k-th smallest screened value among the valid points
+        let mut top: Vec<f64> = Vec::with_capacity(k + 1);
+        for (j, &v) in screened.iter().enumerate().take(self.n) {
+            if !valid(j) || (top.len() == k && v >= top[k - 1]) {
+                continue;
+            }
+            if top.len() == k {
+                top.pop();
+            }
+            let pos = top.partition_point(|&e| e <= v);
+            top.insert(pos, v);
+        }
+        let n_valid = (0..self.n).filter(|&j| valid(j)).count();
+        let thr = if top.len() == k {
+            top[k - 1] + 2.0 * bound
+        } else {
+            f64::INFINITY
+        };
+        let mut cand: Vec<(f64, usize)> = screened
+            .iter()
+            .enumerate()
+            .take(self.n)
+            .filter(|&(j, &v)| valid(j) && v <= thr)
+            .map(|(j, _)| {
+                let p = &flat[j * d..(j + 1) * d];
+                (
+                    p.iter().zip(x).map(|(a, b)| (a - b) * (a - b)).sum::<f64>(),
+                    j,
+                )
+            })
+            .collect();
+        if cand.len() < k.min(n_valid) {
+            return self.knn_exact(x, k, skip);
+        }
+        cand.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        cand.truncate(k);
+        cand.iter_mut().for_each(|e| e.0 = e.0.sqrt());
+        cand
+    }
+
+    /// [`PointBlocks::knn`] by exact distances of every point (the fallback when the screening
+    /// bound is not finite).
+    fn knn_exact(&self, x: &[f64], k: usize, skip: Option<usize>) -> Vec<(f64, usize)> {
+        // sorted by (squared distance, index); points come in index order, so a new point
+        // goes after every kept one with an equal distance
+        let mut best: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
+        if k == 0 || self.d == 0 {
+            return best;
+        }
+        for (b, blk) in self.blocks.chunks_exact(self.d * PB).enumerate() {
+            let mut acc = [-0.0f64; PB];
+            for (col, &xt) in blk.chunks_exact(PB).zip(x) {
+                for (a, &p) in acc.iter_mut().zip(col) {
+                    let df = p - xt;
+                    *a += df * df;
+                }
+            }
+            for (l, &v) in acc.iter().enumerate() {
+                let j = b * PB + l;
+                if j >= self.n || Some(j) == skip {
+                    continue;
+                }
+                if best.len() == k {
+                    if best[k - 1].0.total_cmp(&v) != Ordering::Greater {
+                        continue;
+                    }
+                    best.pop();
+                }
+                let pos = best.partition_point(|e| e.0.total_cmp(&v) != Ordering::Greater);
+                best.insert(pos, (v, j));
+            }
+        }
+        best.iter_mut().for_each(|e| e.0 = e.0.sqrt());
+        best
+    }
+}
+
+/// Lazily built [`PointBlocks`] of the training points: not serialised, and ignored by
+/// equality (it is a pure function of the points).
+#[derive(Clone, Default)]
+struct BlockCache(std::sync::OnceLock<PointBlocks>);
+
+impl std::fmt::Debug for BlockCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("BlockCache")
+    }
+}
+
+impl PartialEq for BlockCache {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 struct Graph {
@@ -335,9 +583,10 @@ impl Isomap {
         }
         let flat: Vec<f64> = points.iter().flatten().copied().collect();
         // k-NN graph
+        let blocks = PointBlocks::new(&flat, d);
         let nbrs: Vec<Vec<(f64, usize)>> = (0..n)
             .into_par_iter()
-            .map(|i| knn(&flat, d, &flat[i * d..(i + 1) * d], k, Some(i)))
+            .map(|i| blocks.knn(&flat, &flat[i * d..(i + 1) * d], k, Some(i)))
             .collect();
         let mut g = Graph {
             adj: vec![Vec::with_capacity(2 * k); n],
@@ -453,6 +702,7 @@ impl Isomap {
             bridges_added: bridges,
             embedding: Vec::new(),
             out_affine: Vec::new(),
+            blocks: BlockCache(blocks.into()),
         };
         let emb: Vec<Vec<f64>> = (0..n)
             .into_par_iter()
@@ -477,15 +727,34 @@ impl Isomap {
 
     fn triangulate(&self, dist_to_landmarks: &[f64]) -> Vec<f64> {
         let m = self.landmark_idx.len();
-        (0..self.dim_out)
-            .map(|c| {
-                let y = -0.5
-                    * (0..m)
-                        .map(|a| {
-                            self.pinv[c * m + a]
-                                * (dist_to_landmarks[a] * dist_to_landmarks[a] - self.mean_sq[a])
-                        })
-                        .sum::<f64>();
+        let dl = &dist_to_landmarks[..m];
+        let ms = &self.mean_sq[..m];
+        // y_c = -0.5 sum_a pinv[c, a] (dl_a^2 - mean_sq_a), summed in landmark order; two
+        // components per sweep so their (sequential) sums overlap
+        let mut sums = vec![-0.0f64; self.dim_out];
+        let mut c = 0;
+        while c < self.dim_out {
+            let p0 = &self.pinv[c * m..(c + 1) * m];
+            if c + 1 < self.dim_out {
+                let p1 = &self.pinv[(c + 1) * m..(c + 2) * m];
+                let (mut s0, mut s1) = (-0.0f64, -0.0f64);
+                for a in 0..m {
+                    let q = dl[a] * dl[a] - ms[a];
+                    s0 += p0[a] * q;
+                    s1 += p1[a] * q;
+                }
+                sums[c] = s0;
+                sums[c + 1] = s1;
+                c += 2;
+            } else {
+                sums[c] = (0..m).map(|a| p0[a] * (dl[a] * dl[a] - ms[a])).sum::<f64>();
+                c += 1;
+            }
+        }
+        sums.iter()
+            .enumerate()
+            .map(|(c, &s)| {
+                let y = -0.5 * s;
                 match self.out_affine.get(c) {
                     Some(&(mean, std)) => (y - mean) / std,
                     None => y,
@@ -519,9 +788,7 @@ impl Isomap {
         self.out_affine = affine;
     }
 
-    /// Embeds a new point without refitting (landmark triangulation through its k nearest
-    /// training points).
-    pub fn transform(&self, x: &[f64]) -> Result<Vec<f64>> {
+    fn check_point(&self, x: &[f64]) -> Result<()> {
         if x.len() != self.dim_in {
             return Err(VisionError::DimMismatch {
                 expected: self.dim_in,
@@ -531,19 +798,63 @@ impl Isomap {
         if x.iter().any(|v| !v.is_finite()) {
             return Err(VisionError::NonFinite { index: 0 });
         }
-        let nb = knn(&self.points, self.dim_in, x, self.params.n_neighbors, None);
-        let m = self.landmark_idx.len();
-        let mut dl = vec![f64::INFINITY; m];
-        for &(e, j) in &nb {
-            let row = &self.geodesic[j * m..(j + 1) * m];
-            dl.iter_mut().zip(row).for_each(|(d, g)| *d = d.min(e + g));
-        }
-        Ok(self.triangulate(&dl))
+        Ok(())
     }
 
-    /// Embeds many new points in parallel.
+    fn point_blocks(&self) -> &PointBlocks {
+        self.blocks
+            .0
+            .get_or_init(|| PointBlocks::new(&self.points, self.dim_in))
+    }
+
+    /// Embedding of a new point from its nearest training points (distance, index).
+    fn embed_from_neighbours(&self, nb: &[(f64, usize)]) -> Vec<f64> {
+        let m = self.landmark_idx.len();
+        let mut dl = vec![f64::INFINITY; m];
+        for &(e, j) in nb {
+            let row = &self.geodesic[j * m..(j + 1) * m];
+            // = d.min(e + g): d starts at +inf and never becomes NaN
+            dl.iter_mut().zip(row).for_each(|(d, g)| {
+                let v = e + g;
+                *d = if v < *d { v } else { *d };
+            });
+        }
+        self.triangulate(&dl)
+    }
+
+    /// Embeds a new point without refitting (landmark triangulation through its k nearest
+    /// training points).
+    pub fn transform(&self, x: &[f64]) -> Result<Vec<f64>> {
+        self.check_point(x)?;
+        let nb = self
+            .point_blocks()
+            .knn(&self.points, x, self.params.n_neighbors, None);
+        Ok(self.embed_from_neighbours(&nb))
+    }
+
+    /// Embeds many new points in parallel (the same result as [`Isomap::transform`] of each;
+    /// the first bad point's error).
     pub fn transform_batch(&self, xs: &[Vec<f64>]) -> Result<Vec<Vec<f64>>> {
-        xs.par_iter().map(|x| self.transform(x)).collect()
+        for x in xs {
+            self.check_point(x)?;
+        }
+        let blocks = self.point_blocks();
+        let k = self.params.n_neighbors;
+        let out: Vec<Vec<Vec<f64>>> = xs
+            .par_chunks(2)
+            .map(|pair| match pair {
+                [a, b] => blocks
+                    .knn_pair(&self.points, [a, b], k)
+                    .iter()
+                    .map(|nb| self.embed_from_neighbours(nb))
+                    .collect(),
+                _ => pair
+                    .iter()
+                    .map(|x| self.embed_from_neighbours(&blocks.knn(&self.points, x, k, None)))
+                    .collect(),
+            })
+            .collect();
+        Ok(out.into_iter().flatten().collect())
     }
 }
 
@@ -812,6 +1123,70 @@ mod tests {
         let (big, _) = swiss_roll(1600, 4, 0.0);
         let auto = IsomapParams::default().fit(&big).unwrap();
         assert_eq!(auto.landmark_idx.len(), 300);
+    }
+
+    #[test]
+    fn blocked_knn_equals_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        for (n, d, k) in [
+            (1usize, 3usize, 1usize),
+            (7, 2, 3),
+            (8, 5, 8),
+            (9, 5, 20),
+            (61, 90, 10),
+            (200, 7, 15),
+        ] {
+            // coarse values so that exact distance ties occur
+            let mut flat: Vec<f64> = (0..n * d)
+                .map(|_| f64::from(rng.gen_range(-3i32..3)))
+                .collect();
+            if n > 4 {
+                let p0 = flat[..d].to_vec();
+                flat[2 * d..3 * d].copy_from_slice(&p0);
+            }
+            // the same points far from the origin with tiny spreads (screening cannot separate
+            // them: the exact pass decides) and huge (the screen overflows: exact fallback)
+            let shifted: Vec<f64> = flat.iter().map(|v| 1.0e3 + 1.0e-9 * v).collect();
+            let huge: Vec<f64> = flat.iter().map(|v| 1.0e160 * v).collect();
+            check_knn(&shifted, d, k, &mut rng, 1.0e3, 1.0e-9);
+            check_knn(&huge, d, k, &mut rng, 0.0, 1.0e160);
+            check_knn(&flat, d, k, &mut rng, 0.0, 1.0);
+        }
+    }
+
+    /// Blocked k-NN (screened and exact) equals brute force on `flat`, for points of it (left
+    /// out) and for random queries `base + scale * U(-3, 3)`.
+    fn check_knn(flat: &[f64], d: usize, k: usize, rng: &mut ChaCha8Rng, base: f64, scale: f64) {
+        let n = flat.len() / d;
+        let blocks = PointBlocks::new(flat, d);
+        for i in 0..40 {
+            let (x, skip): (Vec<f64>, Option<usize>) = if i % 3 == 0 && n > 0 {
+                let j = i % n;
+                (flat[j * d..(j + 1) * d].to_vec(), Some(j))
+            } else {
+                (
+                    (0..d)
+                        .map(|_| base + scale * rng.gen_range(-3.0..3.0))
+                        .collect(),
+                    None,
+                )
+            };
+            let want = knn(flat, d, &x, k, skip);
+            let mut gots = vec![blocks.knn(flat, &x, k, skip), blocks.knn_exact(&x, k, skip)];
+            if skip.is_none() {
+                // the paired sweep: both queries as if alone
+                let [p0, p1] = blocks.knn_pair(flat, [&flat[..d], &x], k);
+                assert_eq!(p0, knn(flat, d, &flat[..d], k, None));
+                gots.push(p1);
+            }
+            for got in gots {
+                assert_eq!(want.len(), got.len(), "n {n} d {d} k {k}");
+                for (w, g) in want.iter().zip(&got) {
+                    assert_eq!(w.1, g.1, "n {n} d {d} k {k}");
+                    assert_eq!(w.0.to_bits(), g.0.to_bits(), "n {n} d {d} k {k}");
+                }
+            }
+        }
     }
 
     #[test]

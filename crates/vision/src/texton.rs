@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, VisionError};
 use crate::filters::{contrast_normalise, smooth_on_grid, FilterBank};
-use crate::kmeans::{kmeans, nearest};
+use crate::kmeans::{kmeans, CentreBlocks};
 use crate::patch::{to_planes, PatchRef};
 
 /// Parameters of the texton dictionary (defaults: 90 textons, MR8-like bank at 1, 2, 4 px).
@@ -245,11 +245,12 @@ impl TextonDictionary {
         let mut v = pixel_vectors(&self.params, patch, self.colour)?;
         let dim = self.dim;
         let mut counts = vec![0u32; self.n_textons()];
+        let blocks = CentreBlocks::new(&self.centres, dim);
         for row in v.chunks_exact_mut(dim) {
             for ((x, m), sc) in row.iter_mut().zip(&self.mean).zip(&self.scale) {
                 *x = (*x - m) * sc;
             }
-            counts[nearest(row, &self.centres, dim).0] += 1;
+            counts[blocks.nearest(row).0] += 1;
         }
         let total = f64::from(counts.iter().sum::<u32>().max(1));
         Ok(counts.iter().map(|&c| f64::from(c) / total).collect())

@@ -19,7 +19,10 @@ use slipmap_bag::{BagReader, BagWriter, QosProfile, WriterOptions};
 use slipmap_learn::{matched_class_error_pct, slip_mae_pct, Scenario, SlipDataset};
 use slipmap_msgs::grid_map_msgs::GridMap;
 use slipmap_msgs::slipmap_msgs::{SlipSample, TerrainCurves};
+use slipmap_msgs::std_msgs::Float32MultiArray;
 use slipmap_pipeline::{em_params, DropReason, Input, Output, OutputMsg, Params, Pipeline};
+// Ground truth topics written by the simulator.
+use slipmap_sim::topics::{TRUTH_CURVES, TRUTH_GRID, TRUTH_SAMPLES, TRUTH_SLIP, TRUTH_SLIP_LABELS};
 
 use crate::plots;
 
@@ -54,11 +57,6 @@ pub struct Args {
     pub quiet: bool,
 }
 
-/// Ground truth topics written by the simulator.
-const TRUTH_SAMPLES: &str = "/sim/truth/samples";
-const TRUTH_CURVES: &str = "/sim/truth/curves";
-const TRUTH_GRID: &str = "/sim/truth/grid";
-
 /// Loads params from a file plus overrides (shared with the bench).
 pub fn load_params(path: Option<&Path>, overrides: &[String]) -> anyhow::Result<Params> {
     let mut p = match path {
@@ -84,6 +82,8 @@ pub struct ReplayRun {
     pub samples: Vec<SlipSample>,
     /// Simulator truth samples, one per cell left.
     pub truth_samples: Vec<SlipSample>,
+    /// Simulator instantaneous truth (20 Hz), in stamp order.
+    pub truth_ticks: Vec<TruthTick>,
     /// Simulator truth curves.
     pub truth_curves: Option<TerrainCurves>,
     /// Simulator truth grid.
@@ -195,6 +195,14 @@ pub fn run_bag(
                 }
                 continue;
             }
+            TRUTH_SLIP => {
+                if let Ok(a) = msg.decode::<Float32MultiArray>() {
+                    if let Some(tick) = TruthTick::from_values(t as i64, &a.data) {
+                        run.truth_ticks.push(tick);
+                    }
+                }
+                continue;
+            }
             TRUTH_CURVES => {
                 run.truth_curves = msg.decode::<TerrainCurves>().ok();
                 continue;
@@ -287,27 +295,116 @@ fn round(x: f64, digits: i32) -> f64 {
     (x * f).round() / f
 }
 
-/// The truth sample whose traversal contains the middle of a sample's traversal.
-fn match_truth<'a>(s: &SlipSample, truth: &'a [SlipSample]) -> Option<&'a SlipSample> {
-    let mid = (s.traverse_start_stamp.to_nanos() + s.traverse_end_stamp.to_nanos()) / 2;
+/// One instantaneous simulator truth record (`/sim/truth/slip`).
+#[derive(Debug, Clone, Copy)]
+pub struct TruthTick {
+    /// Sim time (ns).
+    pub stamp_ns: i64,
+    /// True slip (%) including noise and outlier events.
+    pub slip_pct: f64,
+    /// Noise-free curve slip (%) of the terrain at the true slope.
+    pub curve_pct: f64,
+    /// True longitudinal slope (deg) under the rover along its heading.
+    pub slope_deg: f64,
+    /// True terrain class id.
+    pub class: usize,
+    /// Commanded forward speed (m/s).
+    pub v_cmd_mps: f64,
+    /// True forward speed (m/s).
+    pub v_act_mps: f64,
+}
+
+impl TruthTick {
+    /// From the values of one message, laid out as the simulator's `TRUTH_SLIP_LABELS`.
+    fn from_values(stamp_ns: i64, v: &[f32]) -> Option<Self> {
+        let get = |label: &str| {
+            let i = TRUTH_SLIP_LABELS.iter().position(|l| *l == label)?;
+            v.get(i).copied().filter(|x| x.is_finite()).map(f64::from)
+        };
+        let class = get("class_id").filter(|c| *c >= 0.0)?;
+        Some(Self {
+            stamp_ns,
+            slip_pct: get("slip_pct")?,
+            curve_pct: get("slip_curve_pct")?,
+            slope_deg: get("slope_deg")?,
+            class: class.round() as usize,
+            v_cmd_mps: get("v_cmd_mps")?,
+            v_act_mps: get("v_act_mps")?,
+        })
+    }
+}
+
+/// What the simulator says about one measured sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    /// True slope (deg) under the rover while it traversed the sample's cell.
+    pub slope_deg: f64,
+    /// True slip (%) over the same time (distance-weighted, like the measurement).
+    pub slip_pct: f64,
+    /// Noise-free curve slip (%): what a perfect predictor would predict.
+    pub curve_pct: f64,
+    /// True terrain class (the most frequent during the traversal).
+    pub class: usize,
+}
+
+/// The truth for a sample over exactly its traversal interval, from the 20 Hz truth ticks (VO
+/// drift shifts odom cells against true cells, so matching by time is what compares like with
+/// like); falls back to the truth sample whose traversal contains the sample's mid time.
+pub fn truth_of(s: &SlipSample, run: &ReplayRun) -> Option<Truth> {
+    let (a, b) = (
+        s.traverse_start_stamp.to_nanos(),
+        s.traverse_end_stamp.to_nanos(),
+    );
+    let ticks = &run.truth_ticks;
+    let lo = ticks.partition_point(|t| t.stamp_ns < a);
+    let hi = ticks.partition_point(|t| t.stamp_ns <= b);
+    let span = &ticks[lo..hi.max(lo)];
+    if !span.is_empty() {
+        let n = span.len() as f64;
+        let cmd: f64 = span.iter().map(|t| t.v_cmd_mps).sum();
+        let act: f64 = span.iter().map(|t| t.v_act_mps).sum();
+        let slip_pct = if cmd.abs() > 1e-9 {
+            100.0 * (cmd - act) / cmd
+        } else {
+            span.iter().map(|t| t.slip_pct).sum::<f64>() / n
+        };
+        let mut votes = BTreeMap::new();
+        for t in span {
+            *votes.entry(t.class).or_insert(0usize) += 1;
+        }
+        let class = votes
+            .iter()
+            .max_by_key(|(c, v)| (**v, std::cmp::Reverse(**c)))
+            .map_or(0, |(c, _)| *c);
+        return Some(Truth {
+            slope_deg: span.iter().map(|t| t.slope_deg).sum::<f64>() / n,
+            slip_pct,
+            curve_pct: span.iter().map(|t| t.curve_pct).sum::<f64>() / n,
+            class,
+        });
+    }
+    let mid = (a + b) / 2;
+    let truth = &run.truth_samples;
     let i = truth.partition_point(|t| t.traverse_end_stamp.to_nanos() < mid);
-    truth
+    let t = truth
         .get(i)
-        .filter(|t| t.traverse_start_stamp.to_nanos() <= mid)
+        .filter(|t| t.traverse_start_stamp.to_nanos() <= mid)?;
+    (t.features.len() >= 2).then(|| Truth {
+        slope_deg: t.slope_deg,
+        slip_pct: t.slip_pct,
+        curve_pct: t.features[1],
+        class: t.features[0].round().max(0.0) as usize,
+    })
 }
 
 /// Scores the three scenarios on the samples: train on the first half (stamp order), test on
 /// the cells traversed later; labels and true slip from the simulator.
-pub fn scenarios(
-    params: &Params,
-    samples: &[SlipSample],
-    truth: &[SlipSample],
-) -> Option<serde_json::Value> {
+pub fn scenarios(params: &Params, run: &ReplayRun) -> Option<serde_json::Value> {
     let mut rows = Vec::new();
-    for s in samples {
-        let t = match_truth(s, truth)?;
-        if t.features.len() >= 2 && s.features.iter().all(|v| v.is_finite()) {
-            rows.push((s, t.features[0].round().max(0.0) as usize, t.features[1]));
+    for s in &run.samples {
+        let t = truth_of(s, run)?;
+        if s.features.iter().all(|v| v.is_finite()) {
+            rows.push((s, t.class, t.curve_pct));
         }
     }
     if rows.len() < 2 * params.min_train_samples as usize {
@@ -380,6 +477,10 @@ fn percentile(v: &[f64], q: f64) -> Option<f64> {
     Some(s[i.min(s.len() - 1)])
 }
 
+/// Smallest unsupervised - supervised difference (percentage points) for which
+/// `gap_closed_pct` is reported; below it there is no gap to close and the ratio is noise.
+pub const MIN_GAP_POINTS: f64 = 0.5;
+
 /// report.json.
 pub fn build_report(
     params: &Params,
@@ -391,24 +492,33 @@ pub fn build_report(
     let mut slope_err = Vec::new();
     let mut slip_err = Vec::new();
     for s in &run.samples {
-        if let Some(t) = match_truth(s, &run.truth_samples) {
+        if let Some(t) = truth_of(s, run) {
             slope_err.push(s.slope_deg - t.slope_deg);
             slip_err.push(s.slip_pct - t.slip_pct);
         }
     }
     let all: Vec<SlipSample> = pipeline.samples().to_vec();
-    let sc = if run.truth_samples.is_empty() {
+    let sc = if run.truth_samples.is_empty() && run.truth_ticks.is_empty() {
         None
     } else {
-        scenarios(params, &run.samples, &run.truth_samples)
+        scenarios(params, run)
+    };
+    let metric = |v: &serde_json::Value, k: &str| -> Option<(f64, f64, f64)> {
+        let u = v.get("unsupervised")?.get(k)?.as_f64()?;
+        let a = v.get("automatic")?.get(k)?.as_f64()?;
+        let s = v.get("supervised")?.get(k)?.as_f64()?;
+        Some((u, a, s))
     };
     let gap = sc.as_ref().map(|v| {
-        let g = |k: &str| -> Option<f64> {
-            let u = v.get("unsupervised")?.get(k)?.as_f64()?;
-            let a = v.get("automatic")?.get(k)?.as_f64()?;
-            let s = v.get("supervised")?.get(k)?.as_f64()?;
-            ((u - s).abs() > 1e-9).then(|| round(100.0 * (u - a) / (u - s), 2))
+        let g = |k: &str| {
+            metric(v, k).and_then(|(u, a, s)| {
+                (u - s > MIN_GAP_POINTS).then(|| round(100.0 * (u - a) / (u - s), 2))
+            })
         };
+        json!({"slip_mae": g("slip_mae_pct"), "class_error": g("class_error_pct")})
+    });
+    let gap_points = sc.as_ref().map(|v| {
+        let g = |k: &str| metric(v, k).map(|(u, _, s)| round(u - s, 3));
         json!({"slip_mae": g("slip_mae_pct"), "class_error": g("class_error_pct")})
     });
     let st = pipeline.status();
@@ -424,6 +534,7 @@ pub fn build_report(
         "samples_matched_to_truth": slope_err.len(),
         "scenarios": sc,
         "gap_closed_pct": gap,
+        "gap_points": gap_points,
         "realtime_factor": if timing { json!(rt) } else { json!(null) },
         "frame_ms_median": if timing { json!(med) } else { json!(null) },
         "frame_ms_p99": if timing { json!(p99) } else { json!(null) },
@@ -465,10 +576,17 @@ fn print_summary(r: &serde_json::Value) {
                 f(&v["slip_mae_pct"])
             );
         }
-        println!(
-            "gap closed (slip MAE): {} %",
-            f(&r["gap_closed_pct"]["slip_mae"])
-        );
+        match (
+            r["gap_closed_pct"]["slip_mae"].as_f64(),
+            r["gap_points"]["slip_mae"].as_f64(),
+        ) {
+            (Some(g), _) => println!("gap closed (slip MAE): {g:.2} %"),
+            (None, Some(p)) => println!(
+                "gap closed (slip MAE): n/a (supervised is only {p:.2} points better than \
+                 unsupervised: no gap to close)"
+            ),
+            (None, None) => println!("gap closed (slip MAE): n/a"),
+        }
     }
     println!(
         "speed: {}x real time, frame median {} ms, p99 {} ms",

@@ -7,6 +7,8 @@
 pub mod metrics;
 pub mod pfm;
 mod sgm;
+#[cfg(test)]
+mod sgm_reference;
 
 use image::{GrayImage, Luma};
 use serde::{Deserialize, Serialize};
@@ -139,6 +141,16 @@ impl DisparityMap {
             height,
             data,
         })
+    }
+
+    /// Wraps row-major disparities (px) already holding only `NaN` or finite values >= 0.
+    pub(crate) fn from_checked_vec(width: usize, height: usize, data: Vec<f32>) -> Self {
+        debug_assert_eq!(data.len(), width * height);
+        Self {
+            width,
+            height,
+            data,
+        }
     }
 
     /// Width (px).
