@@ -53,6 +53,7 @@ slipmap:
     max_classes: 6
     em_max_iters: 200
     em_restarts: 5
+    em_sub_components: 8
     nonneg_theta: false
     seed: 7
     min_train_samples: 20

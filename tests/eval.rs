@@ -29,9 +29,10 @@ fn get(r: &serde_json::Value, scenario: &str, key: &str) -> f64 {
 }
 
 /// Real photos, texton + Isomap features fitted on each run's train photos, test photos embedded
-/// out of sample. Measured (10 runs): class error 25.98 / 17.89 / 8.11 %, slip MAE 2.44 / 1.69 /
-/// 1.10 % (unsupervised / automatic / supervised), gap closed 56.5 % (slip) and 45.3 % (class);
-/// without the slip-aware EM starts automatic was 24.87 / 2.05 (29.5 % and 6.2 %).
+/// out of sample. Measured (10 runs): class error 25.98 / 7.71 / 8.11 %, slip MAE 2.44 / 1.13 /
+/// 1.10 % (unsupervised / automatic / supervised), gap closed 97.9 % (slip) and 102.2 % (class).
+/// With `--sub-components 1` (the paper's EM with one Gaussian per class, slip-aware starts)
+/// automatic was 17.89 / 1.69 (56.5 % and 45.3 %).
 #[test]
 fn texton_features_on_real_photos_let_slip_supervise_the_clustering() {
     let Some(r) = eval("patches_dev.csv", "texton") else {
@@ -40,8 +41,9 @@ fn texton_features_on_real_photos_let_slip_supervise_the_clustering() {
     };
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
     assert!(get(&r, "supervised", "class_error_pct") <= 10.0);
-    assert!(get(&r, "automatic", "class_error_pct") <= 20.0);
-    assert!(get(&r, "automatic", "slip_mae_pct") <= 1.85);
-    assert!(r["gap_closed_pct"]["slip_mae"].as_f64().unwrap() >= 45.0);
-    assert!(r["gap_closed_pct"]["class_error"].as_f64().unwrap() >= 35.0);
+    assert!(get(&r, "automatic", "class_error_pct") <= 10.0);
+    assert!(get(&r, "automatic", "slip_mae_pct") <= 1.30);
+    // the target: automatic supervision closes >= 80 % of the gap on both
+    assert!(r["gap_closed_pct"]["slip_mae"].as_f64().unwrap() >= 80.0);
+    assert!(r["gap_closed_pct"]["class_error"].as_f64().unwrap() >= 80.0);
 }

@@ -3,7 +3,9 @@
 //! optional uniform outlier component, BIC choice of K, warm start. The joint (automatic) EM's
 //! odd restarts start from k-means on the features plus each sample's slip residual at its
 //! slope, so partitions that only the slip separates are among the starts; the best joint
-//! log-likelihood still decides.
+//! log-likelihood still decides. With `sub_components > 1` the automatic scenario also searches
+//! for its classes with appearance sub-mixtures (see `em/submix.rs`) and keeps the fit of lowest
+//! BIC; the saved model is always one Gaussian and one slip curve per class.
 //!
 //! Per iteration one fused pass over the samples evaluates the E-step of the current model
 //! (log domain, log-sum-exp) and accumulates the sufficient statistics of the M-step
@@ -37,6 +39,8 @@ use crate::linalg::{cholesky_in_place, cholesky_solve, lower_inverse};
 use crate::model::{OutlierModel, SlipModel, TerrainClass, TrainingSummary};
 use crate::nnls::nnls_gram;
 use crate::params::{ClassCount, Scenario, SlipEmParams, MAX_CLASSES, MAX_FEATURES};
+
+mod submix;
 
 /// Samples per chunk of a parallel pass (fixed, so sums do not depend on the thread count).
 pub const CHUNK: usize = 2048;
@@ -1178,6 +1182,13 @@ fn slip_aware_labels(
 /// Slip residual of every sample (MAD units, clamped to +-5) against the median slip of the
 /// `2h + 1` samples nearest in slope (deg), h = clamp(n / 20, 5, 50).
 fn slip_residuals(prep: &Prepared, slope_deg: &[f64]) -> Vec<f64> {
+    let (res, mad) = slope_median_residuals(prep, slope_deg);
+    res.iter().map(|r| (r / mad).clamp(-5.0, 5.0)).collect()
+}
+
+/// Raw slip residual (%) of every sample against the median slip of the `2h + 1` samples
+/// nearest in slope (deg), h = clamp(n / 20, 5, 50), and their robust scale (1.4826 MAD, %).
+fn slope_median_residuals(prep: &Prepared, slope_deg: &[f64]) -> (Vec<f64>, f64) {
     let n = prep.n;
     debug_assert_eq!(
         slope_deg.len(),
@@ -1185,7 +1196,7 @@ fn slip_residuals(prep: &Prepared, slope_deg: &[f64]) -> Vec<f64> {
         "slopes of the data set `prep` was built from"
     );
     if n == 0 {
-        return Vec::new();
+        return (Vec::new(), 1e-6);
     }
     let mut order: Vec<usize> = (0..n).collect();
     order.sort_by(|a, b| slope_deg[*a].total_cmp(&slope_deg[*b]).then(a.cmp(b)));
@@ -1203,7 +1214,7 @@ fn slip_residuals(prep: &Prepared, slope_deg: &[f64]) -> Vec<f64> {
     let mut abs: Vec<f64> = res.iter().map(|r| r.abs()).collect();
     abs.sort_by(f64::total_cmp);
     let mad = (1.4826 * abs[n / 2]).max(1e-6);
-    res.iter().map(|r| (r / mad).clamp(-5.0, 5.0)).collect()
+    (res, mad)
 }
 
 /// k-means++ seeding and Lloyd iterations on row-major `n x d` points (the k-means starts use
@@ -1405,17 +1416,96 @@ fn to_model(
     Ok(model)
 }
 
-/// Number of free parameters (for BIC).
-fn n_free_params(k: usize, d: usize, p: usize, slip: bool, outlier: bool) -> usize {
-    (k - 1)
-        + k * d
-        + k * d * (d + 1) / 2
+/// Number of free parameters (for BIC) with `m` appearance components per class.
+fn n_free_params(k: usize, m: usize, d: usize, p: usize, slip: bool, outlier: bool) -> usize {
+    let c = k * m;
+    (c - 1)
+        + c * d
+        + c * d * (d + 1) / 2
         + if slip { k * (p + 1) } else { 0 }
         + usize::from(outlier)
 }
 
-/// Trains one scenario with a fixed class count.
+/// Trains one scenario with a fixed class count; returns the model, its training
+/// log-likelihood and free-parameter count. The automatic scenario with `sub_components > 1`
+/// also runs the sub-mixture search for 2..=M components per class and keeps the fit of lowest
+/// BIC (one Gaussian per class wins where the appearance really is Gaussian).
 fn fit_k(
+    prep: &Prepared,
+    p: &SlipEmParams,
+    ds: &SlipDataset,
+    k: usize,
+) -> Result<(SlipModel, f64, usize)> {
+    let automatic = p.scenario == Scenario::Automatic;
+    let np = |m: usize| n_free_params(k, m, prep.d, prep.p, automatic, automatic && p.outlier);
+    let ln_n = (prep.n as f64).ln();
+    let m_max = sub_components(p, prep.n, k);
+    let paper = fit_k_paper(prep, p, ds, k).map(|(model, ll)| (model, ll, 1));
+    if !automatic || m_max <= 1 || p.init_labels.is_some() {
+        return paper.map(|(mut model, ll, _)| {
+            model.summary_mut().appearance_components = 1;
+            model.summary_mut().fit_bic = -2.0 * ll + np(1) as f64 * ln_n;
+            (model, ll, np(1))
+        });
+    }
+    let cfg = MCfg {
+        ridge: p.ridge,
+        cov_reg: p.cov_reg,
+        var_floor: p.var_floor_pct2,
+        nonneg: p.nonneg,
+    };
+    let mut best: Option<(f64, SlipModel, f64, usize)> = None;
+    let mut first_err = None;
+    let fits = std::iter::once(paper).chain(component_counts(m_max).into_iter().map(|m| {
+        let summary = TrainingSummary {
+            scenario: p.scenario,
+            n_samples: prep.n,
+            seed: p.seed,
+            ..Default::default()
+        };
+        fit_submix(prep, p, ds, k, m, &cfg, summary).map(|(model, ll)| (model, ll, m))
+    }));
+    for fit in fits {
+        match fit {
+            Ok((model, ll, m)) if ll.is_finite() => {
+                let bic = -2.0 * ll + np(m) as f64 * ln_n;
+                if best.as_ref().is_none_or(|b| bic < b.0) {
+                    best = Some((bic, model, ll, m));
+                }
+            }
+            Ok(_) => {}
+            Err(e) => {
+                first_err.get_or_insert(e);
+            }
+        }
+    }
+    match best {
+        Some((bic, mut model, ll, m)) => {
+            model.summary_mut().appearance_components = m;
+            model.summary_mut().fit_bic = bic;
+            Ok((model, ll, np(m)))
+        }
+        None => Err(first_err.unwrap_or(LearnError::AllRestartsFailed {
+            restarts: m_max,
+            first: "non-finite log-likelihood".into(),
+        })),
+    }
+}
+
+/// Component counts per class the sub-mixture search tries: 2, 4, 8, ... below `m_max`, and
+/// `m_max` itself.
+fn component_counts(m_max: usize) -> Vec<usize> {
+    let mut out: Vec<usize> = std::iter::successors(Some(2usize), |m| Some(m * 2))
+        .take_while(|m| *m < m_max)
+        .collect();
+    if m_max >= 2 {
+        out.push(m_max);
+    }
+    out
+}
+
+/// Trains one scenario with a fixed class count by the paper's EM (one Gaussian per class).
+fn fit_k_paper(
     prep: &Prepared,
     p: &SlipEmParams,
     ds: &SlipDataset,
@@ -1582,6 +1672,64 @@ fn fit_k(
     ))
 }
 
+/// Appearance components per class the automatic scenario uses: `sub_components`, fewer when
+/// the data set is small (at least 15 samples per component), 1 for the other scenarios.
+fn sub_components(p: &SlipEmParams, n: usize, k: usize) -> usize {
+    if p.scenario != Scenario::Automatic {
+        return 1;
+    }
+    p.sub_components.min(n / (15 * k.max(1))).max(1)
+}
+
+/// Automatic supervision with appearance sub-mixtures (see [`submix`]): the search labels the
+/// training samples, then the paper's model is fitted to those labels as to human ones.
+fn fit_submix(
+    prep: &Prepared,
+    p: &SlipEmParams,
+    ds: &SlipDataset,
+    k: usize,
+    m: usize,
+    cfg: &MCfg,
+    mut summary: TrainingSummary,
+) -> Result<(SlipModel, f64)> {
+    let extra = match &p.warm_start {
+        Some(model) if model.n_classes() != k => {
+            return Err(LearnError::WarmStartMismatch {
+                what: format!(
+                    "model has {} classes, parameters ask for {k}",
+                    model.n_classes()
+                ),
+            })
+        }
+        Some(model) => {
+            let mut post = vec![0.0; k];
+            let (slope, slip) = (ds.slope_deg(), ds.slip_pct());
+            let mut labels = Vec::with_capacity(ds.len());
+            for i in 0..ds.len() {
+                model.responsibilities(ds.features_of(i), slope[i], slip[i], &mut post)?;
+                labels.push((0..k).fold(0, |b, j| if post[j] > post[b] { j } else { b }));
+            }
+            Some(labels)
+        }
+        None => None,
+    };
+    let scaled = scaled_features(prep);
+    let found = submix::fit_labels(prep, &scaled, ds.slope_deg(), p, k, m, extra)?;
+    let mut ws = Vec::new();
+    let run = fit_fixed(prep, p, cfg, k, &found.labels, &mut ws)?;
+    summary.n_restarts = found.n_candidates;
+    summary.best_restart = found.best_candidate;
+    summary.n_iters = found.n_iters;
+    summary.converged = found.converged;
+    summary.log_likelihood = found.ll;
+    summary.log_likelihood_trace = found.trace;
+    summary.outlier_frac = run.params.outlier;
+    Ok((
+        to_model(prep, p, &run.params, summary, ds, Some(&found.labels))?,
+        found.ll,
+    ))
+}
+
 /// Weights of the slip residual column in the slip-aware starts, cycled over odd restarts.
 const SLIP_START_WEIGHTS: [f64; 3] = [1.0, 0.5, 2.0];
 
@@ -1594,7 +1742,6 @@ enum Init<'a> {
 /// Trains a model with checked parameters (see the module docs).
 pub(crate) fn fit(p: &SlipEmParams, ds: &SlipDataset) -> Result<SlipModel> {
     let prep = Prepared::new(ds, &p.basis)?;
-    let (d, pp) = (prep.d, prep.p);
     let label_k = || ds.labels().map(|l| l.iter().max().map_or(1, |m| m + 1));
     match p.classes {
         ClassCount::Fixed(k) => Ok(fit_k(&prep, p, ds, k)?.0),
@@ -1606,14 +1753,7 @@ pub(crate) fn fit(p: &SlipEmParams, ds: &SlipDataset) -> Result<SlipModel> {
             let mut best: Option<(f64, SlipModel)> = None;
             let mut table = Vec::new();
             for k in min..=max.min(prep.n) {
-                let (model, ll) = fit_k(&prep, p, ds, k)?;
-                let np = n_free_params(
-                    k,
-                    d,
-                    pp,
-                    p.scenario == Scenario::Automatic,
-                    p.outlier && p.scenario == Scenario::Automatic,
-                );
+                let (model, ll, np) = fit_k(&prep, p, ds, k)?;
                 let bic = -2.0 * ll + np as f64 * (prep.n as f64).ln();
                 table.push((k, bic));
                 if best.as_ref().is_none_or(|(b, _)| bic < *b) {

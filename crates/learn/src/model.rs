@@ -89,6 +89,14 @@ pub struct TrainingSummary {
     /// Names of the classes when known (supervised training), by class index.
     #[serde(default)]
     pub class_names: Vec<String>,
+    /// Appearance components per class of the fit that found the classes (1: the paper's joint
+    /// EM; more: the sub-mixture search, chosen by BIC; 0 in models saved before this field).
+    #[serde(default)]
+    pub appearance_components: usize,
+    /// BIC of that fit, -2 log-likelihood + free parameters x ln(samples) (nats); lower is
+    /// better, comparable between fits of the same samples (0 when not computed).
+    #[serde(default)]
+    pub fit_bic: f64,
 }
 
 /// Prediction for one query (appearance features and slope).

@@ -149,6 +149,10 @@ pub struct SlipEmParams {
     pub outlier_init_frac: f64,
     /// Slip-curve basis and slope scaling (default: the paper's).
     pub basis: Basis,
+    /// Appearance components per class in the automatic scenario's search for its classes
+    /// (default 8; 1 runs the paper's joint EM with one Gaussian per class). The saved model
+    /// keeps one Gaussian per class either way; see the `em` module docs.
+    pub sub_components: usize,
     /// Feature description stored in the model (e.g. the vision crate's dictionary).
     pub feature_spec: Option<FeatureSpec>,
     /// Start EM from this model instead of k-means restarts (re-training as samples arrive).
@@ -176,6 +180,7 @@ impl Default for SlipEmParams {
             outlier: true,
             outlier_init_frac: 0.05,
             basis: Basis::paper(),
+            sub_components: 8,
             feature_spec: None,
             warm_start: None,
             init_labels: None,
@@ -232,6 +237,8 @@ impl SlipEmParams {
         outlier_init_frac: f64,
         /// Sets the basis and slope scaling.
         basis: Basis,
+        /// Sets the appearance components per class of the automatic search (1 = the paper's EM).
+        sub_components: usize,
         /// Sets the feature description saved in the model.
         feature_spec: Option<FeatureSpec>,
         /// Sets explicit initial hard labels.
@@ -276,6 +283,13 @@ impl SlipEmParams {
         }
         if self.kmeans_iters == 0 {
             return range("kmeans_iters", "0".into(), ">= 1");
+        }
+        if !(1..=8).contains(&self.sub_components) {
+            return range(
+                "sub_components",
+                self.sub_components.to_string(),
+                "in 1..=8",
+            );
         }
         if !(self.ridge.is_finite() && self.ridge >= 0.0) {
             return range("ridge", self.ridge.to_string(), "finite and >= 0");
@@ -387,6 +401,8 @@ mod tests {
     #[test]
     fn test_invalid_restarts() {
         rejects(SlipEm::params(3).n_restarts(0), "n_restarts");
+        rejects(SlipEm::params(3).sub_components(0), "sub_components");
+        rejects(SlipEm::params(3).sub_components(9), "sub_components");
     }
     #[test]
     fn test_invalid_kmeans_iters() {

@@ -113,6 +113,7 @@ fn log_likelihood_never_decreases() {
                 .outlier(outlier)
                 .seed(seed)
                 .n_restarts(2)
+                .sub_components(1) // the paper's EM (the sub-mixture search has its own tests)
                 .tol(0.0)
                 .max_iters(60)
                 .ridge(0.0)
@@ -358,7 +359,7 @@ proptest! {
     #[test]
     fn responsibilities_and_class_probs_sum_to_one(x0 in -1.0f64..2.0, x1 in -1.0f64..2.0, slope in -10.0f64..30.0, slip in -20.0f64..120.0) {
         let ds = simulate_table1(300, 1);
-        let m = SlipEm::params(3).n_restarts(1).seed(0).fit(&ds).unwrap();
+        let m = SlipEm::params(3).n_restarts(1).sub_components(1).seed(0).fit(&ds).unwrap();
         let mut r = [0.0; 3];
         m.responsibilities(&[x0, x1], slope, slip, &mut r).unwrap();
         prop_assert!((r.iter().sum::<f64>() - 1.0).abs() < 1e-12);
@@ -434,6 +435,7 @@ fn table1(rows: &[Row], outlier: bool) -> Vec<(f64, f64)> {
                 .scenario(*sc)
                 .seed(run as u64)
                 .outlier(outlier)
+                .sub_components(1) // the reference runs the paper's EM
                 .fit(&ds)
                 .unwrap();
             let preds: Vec<SlipPrediction> =

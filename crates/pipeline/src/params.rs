@@ -110,6 +110,9 @@ pub struct Params {
     pub em_max_iters: i64,
     /// EM restarts (k-means++ initialisations) on a cold fit.
     pub em_restarts: i64,
+    /// Most appearance components per terrain class the training's class search tries (1 = the
+    /// paper's joint EM only; the fit of lowest BIC is kept).
+    pub em_sub_components: i64,
     /// Constrain slip-curve coefficients to be non-negative (the paper's field setting).
     pub nonneg_theta: bool,
     /// Seed of every random number generator in the pipeline.
@@ -188,6 +191,7 @@ impl Default for Params {
             max_classes: 6,
             em_max_iters: 200,
             em_restarts: 5,
+            em_sub_components: 8,
             nonneg_theta: false,
             seed: 7,
             min_train_samples: 20,
@@ -412,6 +416,12 @@ impl Params {
             "em_restarts",
             self.em_restarts,
             "in 1..=100",
+        )?;
+        range(
+            (1..=8).contains(&self.em_sub_components),
+            "em_sub_components",
+            self.em_sub_components,
+            "in 1..=8",
         )?;
         range(self.seed >= 0, "seed", self.seed, ">= 0")?;
         range(
@@ -712,6 +722,7 @@ mod tests {
         rejects(|p| p.features = "sift".into(), "features");
         rejects(|p| p.n_classes = 50, "n_classes");
         rejects(|p| p.em_max_iters = 0, "em_max_iters");
+        rejects(|p| p.em_sub_components = 0, "em_sub_components");
         rejects(|p| p.seed = -1, "seed");
         rejects(|p| p.min_train_samples = 1, "min_train_samples");
         rejects(|p| p.retrain_every_samples = 0, "retrain_every_samples");

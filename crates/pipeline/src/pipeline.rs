@@ -1444,13 +1444,14 @@ pub fn em_params(params: &Params, scenario: Scenario) -> slipmap_learn::SlipEmPa
     p.scenario = scenario;
     p.max_iters = params.em_max_iters as usize;
     p.n_restarts = params.em_restarts as usize;
+    p.sub_components = params.em_sub_components as usize;
     p.seed = params.seed as u64;
     p.nonneg = params.nonneg_theta;
     p
 }
 
 /// One training run: warm-started EM from the previous model and a cold EM with restarts; the
-/// better log-likelihood wins (a warm start alone can stay in an early poor optimum).
+/// lower BIC wins (a warm start alone can stay in an early poor optimum).
 fn train_model(
     params: &Params,
     d: usize,
@@ -1474,7 +1475,7 @@ fn train_model(
         _ => None,
     };
     match (cold, warm_fit) {
-        (Ok(c), Some(w)) => Ok(if w.summary().log_likelihood > c.summary().log_likelihood {
+        (Ok(c), Some(w)) => Ok(if w.summary().fit_bic < c.summary().fit_bic {
             w
         } else {
             c

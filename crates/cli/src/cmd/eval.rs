@@ -144,6 +144,7 @@ pub fn run(args: Args) -> Result<()> {
                     .n_restarts(args.fit.restarts)
                     .seed(args.fit.seed.wrapping_add(*run as u64))
                     .nonneg(args.fit.nonneg)
+                    .sub_components(args.fit.sub_components)
                     .outlier(outlier)
                     .feature_spec(Some(spec.clone()));
                 let model = params

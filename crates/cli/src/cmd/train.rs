@@ -95,6 +95,7 @@ pub fn run(args: Args) -> Result<()> {
         .n_restarts(args.fit.restarts)
         .seed(args.fit.seed)
         .nonneg(args.fit.nonneg)
+        .sub_components(args.fit.sub_components)
         .outlier(args.fit.outlier == "on")
         .feature_spec(Some(spec));
     let mut model = params
@@ -154,6 +155,10 @@ pub struct FitArgs {
     /// Uniform outlier component for non-modelled slip events (`on` or `off`).
     #[arg(long, default_value = "on", value_parser = ["on", "off"])]
     pub outlier: String,
+    /// Appearance components per class in the automatic scenario's class search (1 = the
+    /// paper's joint EM with one Gaussian per class).
+    #[arg(long, default_value_t = 8)]
+    pub sub_components: usize,
 }
 
 impl FitArgs {
