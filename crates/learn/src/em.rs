@@ -895,6 +895,22 @@ struct MCfg {
     nonneg: bool,
 }
 
+impl MCfg {
+    fn of(p: &SlipEmParams) -> MCfg {
+        MCfg {
+            ridge: p.ridge,
+            cov_reg: p.cov_reg,
+            var_floor: p.var_floor_pct2,
+            nonneg: p.nonneg,
+        }
+    }
+}
+
+/// Index of the largest of `n` values `v(i)` (the first on ties).
+fn argmax(n: usize, v: impl Fn(usize) -> f64) -> usize {
+    (0..n).fold(0, |b, j| if v(j) > v(b) { j } else { b })
+}
+
 fn m_step(
     prep: &Prepared,
     st: &Stats,
@@ -1394,7 +1410,7 @@ fn to_model(
             Some(a) => a[i],
             None => {
                 model.responsibilities(ds.features_of(i), slope[i], slip[i], &mut post)?;
-                (0..k).fold(0, |b, j| if post[j] > post[b] { j } else { b })
+                argmax(k, |j| post[j])
             }
         };
         if let Some(r) = ranges.get_mut(j) {
@@ -1448,23 +1464,15 @@ fn fit_k(
             (model, ll, np(1))
         });
     }
-    let cfg = MCfg {
-        ridge: p.ridge,
-        cov_reg: p.cov_reg,
-        var_floor: p.var_floor_pct2,
-        nonneg: p.nonneg,
-    };
+    let cfg = MCfg::of(p);
     let mut best: Option<(f64, SlipModel, f64, usize)> = None;
     let mut first_err = None;
-    let fits = std::iter::once(paper).chain(component_counts(m_max).into_iter().map(|m| {
-        let summary = TrainingSummary {
-            scenario: p.scenario,
-            n_samples: prep.n,
-            seed: p.seed,
-            ..Default::default()
-        };
-        fit_submix(prep, p, ds, k, m, &cfg, summary).map(|(model, ll)| (model, ll, m))
-    }));
+    // what every component count's search shares: computed once
+    let input = submix::SearchInput::new(prep, ds.slope_deg(), warm_labels(p, ds, k)?);
+    let fits =
+        std::iter::once(paper).chain(component_counts(m_max).into_iter().map(|m| {
+            fit_submix(prep, p, ds, k, m, &cfg, &input).map(|(model, ll)| (model, ll, m))
+        }));
     for fit in fits {
         match fit {
             Ok((model, ll, m)) if ll.is_finite() => {
@@ -1517,12 +1525,7 @@ fn fit_k_paper(
             n_classes: k,
         });
     }
-    let cfg = MCfg {
-        ridge: p.ridge,
-        cov_reg: p.cov_reg,
-        var_floor: p.var_floor_pct2,
-        nonneg: p.nonneg,
-    };
+    let cfg = MCfg::of(p);
     let outlier = p.outlier.then_some(p.outlier_init_frac);
     let mut summary = TrainingSummary {
         scenario: p.scenario,
@@ -1681,6 +1684,31 @@ fn sub_components(p: &SlipEmParams, n: usize, k: usize) -> usize {
     p.sub_components.min(n / (15 * k.max(1))).max(1)
 }
 
+/// Joint-posterior class of every sample under the warm-start model (one more start of the
+/// sub-mixture search), or `None` without one.
+fn warm_labels(p: &SlipEmParams, ds: &SlipDataset, k: usize) -> Result<Option<Vec<usize>>> {
+    let Some(model) = &p.warm_start else {
+        return Ok(None);
+    };
+    if model.n_classes() != k {
+        return Err(LearnError::WarmStartMismatch {
+            what: format!(
+                "model has {} classes, parameters ask for {k}",
+                model.n_classes()
+            ),
+        });
+    }
+    let mut post = vec![0.0; k];
+    let (slope, slip) = (ds.slope_deg(), ds.slip_pct());
+    (0..ds.len())
+        .map(|i| {
+            model.responsibilities(ds.features_of(i), slope[i], slip[i], &mut post)?;
+            Ok(argmax(k, |j| post[j]))
+        })
+        .collect::<Result<Vec<_>>>()
+        .map(Some)
+}
+
 /// Automatic supervision with appearance sub-mixtures (see [`submix`]): the search labels the
 /// training samples, then the paper's model is fitted to those labels as to human ones.
 fn fit_submix(
@@ -1690,40 +1718,24 @@ fn fit_submix(
     k: usize,
     m: usize,
     cfg: &MCfg,
-    mut summary: TrainingSummary,
+    input: &submix::SearchInput,
 ) -> Result<(SlipModel, f64)> {
-    let extra = match &p.warm_start {
-        Some(model) if model.n_classes() != k => {
-            return Err(LearnError::WarmStartMismatch {
-                what: format!(
-                    "model has {} classes, parameters ask for {k}",
-                    model.n_classes()
-                ),
-            })
-        }
-        Some(model) => {
-            let mut post = vec![0.0; k];
-            let (slope, slip) = (ds.slope_deg(), ds.slip_pct());
-            let mut labels = Vec::with_capacity(ds.len());
-            for i in 0..ds.len() {
-                model.responsibilities(ds.features_of(i), slope[i], slip[i], &mut post)?;
-                labels.push((0..k).fold(0, |b, j| if post[j] > post[b] { j } else { b }));
-            }
-            Some(labels)
-        }
-        None => None,
-    };
-    let scaled = scaled_features(prep);
-    let found = submix::fit_labels(prep, &scaled, ds.slope_deg(), p, k, m, extra)?;
+    let found = submix::fit_labels(prep, input, p, k, m)?;
     let mut ws = Vec::new();
     let run = fit_fixed(prep, p, cfg, k, &found.labels, &mut ws)?;
-    summary.n_restarts = found.n_candidates;
-    summary.best_restart = found.best_candidate;
-    summary.n_iters = found.n_iters;
-    summary.converged = found.converged;
-    summary.log_likelihood = found.ll;
-    summary.log_likelihood_trace = found.trace;
-    summary.outlier_frac = run.params.outlier;
+    let summary = TrainingSummary {
+        scenario: p.scenario,
+        n_samples: prep.n,
+        seed: p.seed,
+        n_restarts: found.n_candidates,
+        best_restart: found.best_candidate,
+        n_iters: found.n_iters,
+        converged: found.converged,
+        log_likelihood: found.ll,
+        log_likelihood_trace: found.trace,
+        outlier_frac: run.params.outlier,
+        ..Default::default()
+    };
     Ok((
         to_model(prep, p, &run.params, summary, ds, Some(&found.labels))?,
         found.ll,

@@ -26,7 +26,10 @@
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use super::{kmeans_core, restart_rng, slope_median_residuals, Prepared, OUTLIER_MAX, OUTLIER_MIN};
+use super::{
+    argmax, kmeans_core, restart_rng, scaled_features, slope_median_residuals, Prepared,
+    OUTLIER_MAX, OUTLIER_MIN,
+};
 use crate::error::{LearnError, Result};
 use crate::linalg::{cholesky_in_place, cholesky_solve, lower_inverse};
 use crate::params::SlipEmParams;
@@ -103,24 +106,43 @@ pub(crate) struct SubmixFit {
     pub best_candidate: usize,
 }
 
+/// What the searches for every component count share: standardised features, the robust
+/// slip scale and the warm-start model's classes.
+pub(crate) struct SearchInput {
+    /// Standardised `n x d` features.
+    scaled: Vec<f64>,
+    /// 1 / sigma^2 of slip against the slope-neighbour median (robust sigma, %).
+    inv_s2: f64,
+    /// An additional start: the warm-start model's class of every sample.
+    extra: Option<Vec<usize>>,
+}
+
+impl SearchInput {
+    /// Computes the shared input of the samples `prep` (slopes `slope_deg`).
+    pub(crate) fn new(prep: &Prepared, slope_deg: &[f64], extra: Option<Vec<usize>>) -> Self {
+        let (_, sigma) = slope_median_residuals(prep, slope_deg);
+        SearchInput {
+            scaled: scaled_features(prep),
+            inv_s2: 1.0 / sigma.max(1e-3).powi(2),
+            extra,
+        }
+    }
+}
+
 /// Runs the search of the module docs for `k` classes of `m` appearance components each.
-/// `scaled` is the standardised `n x d` feature matrix; `extra` an optional additional start
-/// (the warm-start model's classes).
 pub(crate) fn fit_labels(
     prep: &Prepared,
-    scaled: &[f64],
-    slope_deg: &[f64],
+    input: &SearchInput,
     p: &SlipEmParams,
     k: usize,
     m: usize,
-    extra: Option<Vec<usize>>,
 ) -> Result<SubmixFit> {
+    let scaled = &input.scaled;
     let step = prep.n.div_ceil(SEARCH_MAX_SAMPLES);
     let data = Data::every(prep, scaled, step);
     let (n, d) = (data.n, data.d);
     let q = k * m;
-    let (_, sigma) = slope_median_residuals(prep, slope_deg);
-    let inv_s2 = 1.0 / sigma.max(1e-3).powi(2);
+    let inv_s2 = input.inv_s2;
     let starts_per_cutting = (3 * p.n_restarts).max(6);
     let mut candidates: Vec<Vec<usize>> = Vec::new();
     for cut in 0..CUTTINGS {
@@ -149,8 +171,8 @@ pub(crate) fn fit_labels(
             candidates.push(clump.iter().map(|c| a[*c]).collect());
         }
     }
-    if let Some(e) = extra {
-        candidates.push(e.into_iter().step_by(step).collect());
+    if let Some(e) = &input.extra {
+        candidates.push(e.iter().copied().step_by(step).collect());
     }
     let search_iters = p.max_iters.min(SEARCH_EM_ITERS);
     let runs: Vec<Result<SubRun>> = candidates
@@ -269,17 +291,7 @@ fn assign_descent(
                 cost[clump[i] * k + j] += (r * r * inv_s2).min(COST_CAP);
             }
         }
-        let mut next: Vec<usize> = (0..q)
-            .map(|c| {
-                (0..k).fold(0, |b, j| {
-                    if cost[c * k + j] < cost[c * k + b] {
-                        j
-                    } else {
-                        b
-                    }
-                })
-            })
-            .collect();
+        let mut next: Vec<usize> = (0..q).map(|c| argmax(k, |j| -cost[c * k + j])).collect();
         // every class keeps at least one clump: the cheapest move into an empty class
         for j in 0..k {
             if next.contains(&j) {
@@ -357,7 +369,7 @@ fn component_labels(data: &Data, sp: &SubParams, k: usize, m: usize) -> Vec<usiz
     (0..data.n)
         .map(|i| {
             log_joint_row(data, sp, i, k, m, &mut lj, &mut ls, &mut lin);
-            (0..k * m).fold(0, |b, c| if lj[c] > lj[b] { c } else { b })
+            argmax(k * m, |c| lj[c])
         })
         .collect()
 }
@@ -536,8 +548,7 @@ fn sub_em(
     let labels = (0..n)
         .map(|i| {
             let row = &resp[i * c_n..(i + 1) * c_n];
-            let cls = |j: usize| -> f64 { row[j * m..(j + 1) * m].iter().sum() };
-            (0..k).fold(0, |b, j| if cls(j) > cls(b) { j } else { b })
+            argmax(k, |j| row[j * m..(j + 1) * m].iter().sum())
         })
         .collect();
     Ok(SubRun {
