@@ -31,7 +31,7 @@ slipmap:
     buffer_len: 200
     clock_jump_reset_s: 1.0
     # stereo and cells
-    max_disparity_px: 64
+    max_disparity_px: 0
     frame_decimation: 1
     stereo_downsample: 0
     cell_m: 0.4
@@ -44,10 +44,10 @@ slipmap:
     patch_best_range_m: 1.5
     # slip measurement
     min_speed_mps: 0.05
-    min_slip_measurements: 3
+    min_slip_measurements: 2
     slip_clip_pct: 150.0
     # features and learning
-    features: "rg"
+    features: "auto"
     featurizer_fit_patches: 150
     n_classes: 0
     max_classes: 6
@@ -55,6 +55,9 @@ slipmap:
     em_restarts: 5
     em_sub_components: 8
     nonneg_theta: false
+    curve_slope_offset_deg: 25.0
+    curve_slope_scale_deg: 45.0
+    curve_ridge: 0.000001
     seed: 7
     min_train_samples: 20
     retrain_every_samples: 20

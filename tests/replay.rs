@@ -184,7 +184,9 @@ fn automatic_supervision_closes_the_gap_on_the_field_world() {
     let small = ["--width", "160", "--height", "120"];
     simulate("config/worlds/field.yaml", "240", &small, &bag);
     let out = tmp.path().join("out");
-    replay(&bag, &out, None, &["--no-timing"]);
+    // The field world is built for normalised colour (its soil and sand share a colour), so the
+    // paper's `rg` features are pinned here; the default `auto` features are tested on their own.
+    replay(&bag, &out, None, &["--no-timing", "-p", "features:=rg"]);
     let r = report(&out);
     let sc = &r["scenarios"];
     let get = |s: &str, k: &str| sc[s][k].as_f64().unwrap();

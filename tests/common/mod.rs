@@ -13,9 +13,13 @@ pub fn slipmap_bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_slipmap"))
 }
 
-/// The shared data folder beside the checkout (`../shared/data`), if present.
+/// The shared data folder beside the checkout (`../shared/data`), if present; under `CI=true` a
+/// missing folder panics (CI must not skip).
 pub fn shared_data() -> Option<PathBuf> {
     let p = workspace_root().join("../shared/data");
+    if !p.is_dir() && std::env::var("CI").is_ok_and(|v| v == "true") {
+        panic!("../shared/data not found under CI: the data folder must sit beside the checkout");
+    }
     p.is_dir().then_some(p)
 }
 

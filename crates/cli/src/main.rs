@@ -3,6 +3,7 @@
 
 mod cmd;
 mod plots;
+mod score;
 mod table;
 
 use clap::{Parser, Subcommand};
@@ -36,6 +37,9 @@ enum Command {
     Sim(cmd::sim::Args),
     /// Replay a bag through the pipeline offline: outputs.mcap, report.json and plots.
     Replay(cmd::replay::Args),
+    /// Score a replay's predicted-slip costmaps against the simulator's ground truth.
+    #[command(long_about = score::DEFINITIONS)]
+    Score(cmd::score::Args),
     /// Publish a bag's topics over DDS at real time times a rate factor, with /clock.
     Play(cmd::play::Args),
     /// Run the ROS 2 node (accepts the ROS 2 command line after `--ros-args`).
@@ -62,6 +66,7 @@ fn main() -> std::process::ExitCode {
         Command::Bag(a) => cmd::bag::run(a),
         Command::Sim(a) => cmd::sim::run(a),
         Command::Replay(a) => cmd::replay::run(a),
+        Command::Score(a) => cmd::score::run(a),
         Command::Play(a) => cmd::play::run(a),
         Command::Node(a) => cmd::node::run(a),
         Command::Bench(a) => cmd::bench::run(a),

@@ -321,6 +321,10 @@ pub enum FeatureKind {
     Rg,
     /// Texton histogram reduced by Isomap.
     Texton,
+    /// Ground-patch statistics (brightness, contrast, blotchiness) of the crop, grey.
+    Ground,
+    /// Ground-patch statistics plus normalised chromaticity of the mean colour.
+    GroundColour,
 }
 
 impl FeatureKind {
@@ -330,6 +334,8 @@ impl FeatureKind {
             FeatureKind::Given => "given",
             FeatureKind::Rg => "rg",
             FeatureKind::Texton => "texton",
+            FeatureKind::Ground => "ground",
+            FeatureKind::GroundColour => "ground_colour",
         }
     }
 }
@@ -364,7 +370,7 @@ pub fn featurize(
                 },
             ))
         }
-        FeatureKind::Rg | FeatureKind::Texton => {
+        FeatureKind::Rg | FeatureKind::Texton | FeatureKind::Ground | FeatureKind::GroundColour => {
             crate::cmd::features::featurize_runs(kind.name(), table, train, test)
         }
     }
@@ -379,7 +385,7 @@ pub fn featurize_with_spec(
 ) -> Result<Vec<Vec<f64>>> {
     match spec.map(|s| s.kind.as_str()) {
         None | Some("given") => Ok(featurize(FeatureKind::Given, table, &[], rows)?.1),
-        Some("rg") | Some("texton") => {
+        Some("rg") | Some("texton") | Some("ground") | Some("ground_colour") => {
             let state = spec.map(|s| s.state.clone()).unwrap_or_default();
             let fz: slipmap_vision::Featurizer = serde_json::from_value(state)
                 .context("the model's feature spec does not hold a valid featurizer")?;

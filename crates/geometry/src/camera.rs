@@ -172,20 +172,86 @@ impl StereoRig {
         stride: usize,
         max_depth_m: f64,
     ) -> Vec<Point3<f64>> {
-        let stride = stride.max(1);
-        let mut out = Vec::new();
-        for v in (0..disparity.height()).step_by(stride) {
-            for u in (0..disparity.width()).step_by(stride) {
-                if let Some(d) = disparity.get(u, v) {
-                    if let Some(p) = self.reproject(u as f64, v as f64, f64::from(d)) {
-                        if p.z <= max_depth_m {
-                            out.push(p);
-                        }
-                    }
+        let mut out = self.reproject_downsampled_map(disparity, 1, stride, f64::NEG_INFINITY);
+        out.retain(|p| p.z <= max_depth_m);
+        out
+    }
+
+    /// Reprojects a disparity map matched on images shrunk `scale` times (1 = full resolution),
+    /// with this rig's full-resolution intrinsics: every `stride`-th pixel of the map in both
+    /// directions whose disparity, scaled back to full-resolution pixels (`scale` times the
+    /// map's), is above `min_disparity_px`, taken at the centre of its `scale` x `scale` block
+    /// of full-resolution pixels. Points in the left optical frame (m), in row-major order.
+    pub fn reproject_downsampled_map(
+        &self,
+        disparity: &DisparityMap,
+        scale: usize,
+        stride: usize,
+        min_disparity_px: f64,
+    ) -> Vec<Point3<f64>> {
+        let (scale, stride) = (scale.max(1), stride.max(1));
+        let half_px = (scale as f64 - 1.0) / 2.0;
+        let (w, h) = (disparity.width(), disparity.height());
+        let mut out = Vec::with_capacity((w / stride + 1) * (h / stride + 1));
+        for v in (0..h).step_by(stride) {
+            for u in (0..w).step_by(stride) {
+                let Some(d) = disparity.get(u, v) else {
+                    continue;
+                };
+                let d_px = f64::from(d) * scale as f64;
+                if d_px <= min_disparity_px {
+                    continue;
+                }
+                let (u_px, v_px) = ((u * scale) as f64 + half_px, (v * scale) as f64 + half_px);
+                if let Some(p) = self.reproject(u_px, v_px, d_px) {
+                    out.push(p);
                 }
             }
         }
         out
+    }
+
+    /// Disparity (px) that the plane z = 0 of a frame P has at pixel (u, v), where
+    /// `plane_from_optical` places the left optical frame in P (e.g. base_link, whose z = 0 is the
+    /// ground under the robot). `None` when the camera is not above the plane. A value <= 0
+    /// means the pixel's ray does not meet the plane in front of the camera (above its horizon).
+    ///
+    /// On a plane `1 / depth` is affine in the pixel, so this disparity is too.
+    pub fn plane_disparity_px(
+        &self,
+        plane_from_optical: &Isometry3<f64>,
+        u_px: f64,
+        v_px: f64,
+    ) -> Option<f64> {
+        // A point z r (r the pixel's ray, z its depth) lies on the plane when
+        // z (n . r) + h = 0, with n the plane's normal in the optical frame and h the camera's
+        // height above the plane: disparity = fx B / z = -fx B (n . r) / h.
+        let h = plane_from_optical.translation.vector.z;
+        if !(h.is_finite() && h > 1e-6) {
+            return None;
+        }
+        let n = plane_from_optical.rotation.inverse() * Vector3::z();
+        let r = self.left.ray_in_optical(&Point2::new(u_px, v_px));
+        let d = -self.left.fx_px * self.baseline_m * n.dot(&r) / h - self.doffs_px;
+        d.is_finite().then_some(d)
+    }
+
+    /// Largest disparity (px) of the plane z = 0 of `plane_from_optical`'s frame over the image
+    /// (see [`Self::plane_disparity_px`]; being affine in the pixel it peaks at a corner):
+    /// the disparity of the nearest visible point of a flat ground. `None` when the camera is not
+    /// above the plane or sees none of it.
+    pub fn max_plane_disparity_px(&self, plane_from_optical: &Isometry3<f64>) -> Option<f64> {
+        let (u1, v1) = (
+            f64::from(self.left.width_px) - 1.0,
+            f64::from(self.left.height_px) - 1.0,
+        );
+        let corners = [(0.0, 0.0), (u1, 0.0), (0.0, v1), (u1, v1)];
+        let mut best: Option<f64> = None;
+        for (u, v) in corners {
+            let d = self.plane_disparity_px(plane_from_optical, u, v)?;
+            best = Some(best.map_or(d, |b| b.max(d)));
+        }
+        best.filter(|d| *d > 0.0)
     }
 }
 
@@ -338,6 +404,73 @@ mod tests {
             (p_odom - Point3::new(2.0 + 0.48, 3.0 + 3.0, 1.0 - 0.36)).norm() < 1e-9,
             "{p_odom}"
         );
+    }
+
+    #[test]
+    fn downsampled_map_reprojects_block_centres_at_full_resolution() {
+        let r = rig();
+        // A 320x240 map of a 640x480 image: disparities at half scale.
+        let mut d = vec![f32::NAN; 320 * 240];
+        d[150 * 320 + 200] = 10.0; // full resolution: disparity 20 px at pixel (400.5, 300.5)
+        d[10 * 320 + 10] = 0.2; // 0.4 px at full resolution: below the threshold
+        d[12 * 320 + 12] = -3.0; // invalid
+        let map = DisparityMap::from_vec(320, 240, d).unwrap();
+        let pts = r.reproject_downsampled_map(&map, 2, 1, 0.5);
+        assert_eq!(pts.len(), 1);
+        let want = r.reproject(400.5, 300.5, 20.0).unwrap();
+        assert_eq!(pts[0], want);
+        // Stride 4: row 150 is off the sampled grid, so the one valid pixel is skipped.
+        assert!(r.reproject_downsampled_map(&map, 2, 4, 0.5).is_empty());
+        // Scale 1 and no threshold: reproject_map's points.
+        let full = r.reproject_downsampled_map(&map, 1, 1, f64::NEG_INFINITY);
+        assert_eq!(full, r.reproject_map(&map, 1, f64::INFINITY));
+        assert_eq!(full.len(), 2);
+    }
+
+    #[test]
+    fn plane_disparity_matches_ray_casting_and_peaks_at_the_bottom_row() {
+        // 640x480, fx 500, B 0.12 m, 0.8 m above the ground, pitched down 20 deg.
+        let r = rig();
+        let bfo = crate::patch::base_from_optical_looking_forward(
+            Vector3::new(0.2, 0.0, 0.8),
+            20f64.to_radians(),
+        );
+        let mut worst = 0.0f64;
+        for v in (0..480).step_by(7) {
+            for u in (0..640).step_by(13) {
+                let (u, v) = (f64::from(u), f64::from(v));
+                let d = r.plane_disparity_px(&bfo, u, v).unwrap();
+                // Ray casting in base_link: where the ray meets z = 0, its depth, its disparity.
+                let ray = bfo.rotation * r.left.ray_in_optical(&Point2::new(u, v));
+                let o = bfo.translation.vector;
+                if ray.z >= 0.0 {
+                    assert!(d <= 1e-9, "({u}, {v}) looks above the horizon: {d}");
+                    continue;
+                }
+                let z_opt = -o.z / ray.z; // the ray has optical z = 1: its parameter is the depth
+                let want = r.disparity_px(z_opt).unwrap();
+                assert!((d - want).abs() < 1e-9, "({u}, {v}): {d} vs {want}");
+                worst = worst.max(want);
+            }
+        }
+        let max = r.max_plane_disparity_px(&bfo).unwrap();
+        assert!(max >= worst - 1e-9, "{max} vs sampled {worst}");
+        let bottom = r.plane_disparity_px(&bfo, 0.0, 479.0).unwrap();
+        assert!((max - bottom).abs() < 1e-9);
+        // The nearest ground is 0.8 / sin(20 deg + the half vertical field) away.
+        let half = (479.0f64 - 240.0) / 500.0;
+        let ang = 20f64.to_radians() + half.atan();
+        let depth = 0.8 / ang.sin() * half.atan().cos();
+        assert!((max - 500.0 * 0.12 / depth).abs() < 0.02, "{max}");
+        // Looking up (pitched 60 deg up): no ground; under the ground: none either.
+        let up = crate::patch::base_from_optical_looking_forward(
+            Vector3::new(0.0, 0.0, 0.8),
+            -60f64.to_radians(),
+        );
+        assert_eq!(r.max_plane_disparity_px(&up), None);
+        let below =
+            crate::patch::base_from_optical_looking_forward(Vector3::new(0.0, 0.0, -0.1), 0.3);
+        assert_eq!(r.max_plane_disparity_px(&below), None);
     }
 
     #[test]

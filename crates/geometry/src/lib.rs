@@ -9,6 +9,7 @@ pub mod error;
 pub mod grid;
 pub mod kinematics;
 pub mod patch;
+pub mod rectify;
 pub mod slip;
 pub mod slope;
 pub mod stereo;
@@ -18,6 +19,9 @@ pub use error::{GeometryError, Result};
 pub use grid::{CellGrid, CellIdx, CellMap, DEFAULT_CELL_M};
 pub use kinematics::DiffDrive;
 pub use patch::{cell_patch, BestPatch, PatchObservation, PatchParams, PixelBox};
+pub use rectify::{
+    rectify_cell, reference_footprint, GroundFootprint, Lattice, RectifiedCell, RectifyParams,
+};
 pub use slip::{slip_pct, CellSlip, DropCounts, SlipMeter, SlipParams};
 pub use slope::{
     fit_plane_robust, level_from_body, CellPoints, CellSlope, PlaneFit, PlaneFitParams,

@@ -1400,6 +1400,9 @@ pub mod slipmap_msgs {
         #[doc = " `builtin_interfaces/Time last_training_stamp`:"]
         #[doc = " Stamp of the end of the last training run."]
         pub last_training_stamp: crate::builtin_interfaces::Time,
+        #[doc = " `string feature_kind`:"]
+        #[doc = " Appearance features in use: ground, ground_colour, rg or texton (\"auto\" until the first image decides)."]
+        pub feature_kind: std::string::String,
     }
 
     impl Default for TrainingStatus {
@@ -1419,15 +1422,16 @@ pub mod slipmap_msgs {
                 last_iterations: Default::default(),
                 last_log_likelihood: Default::default(),
                 last_training_stamp: Default::default(),
+                feature_kind: Default::default(),
             }
         }
     }
 
     impl crate::RosMessage for TrainingStatus {
         const TYPE_NAME: &'static str = "slipmap_msgs/msg/TrainingStatus";
-        const SCHEMA_TEXT: &'static str = "# Counters and state of the slipmap online learner.\nstd_msgs/Header header\n\n# True while a training run is in progress; true when training is paused (~/pause_training).\nbool training_active\nbool paused\n\n# Version of the model currently used for prediction (0 = none yet).\nuint32 model_version\n\n# Training samples created, cells in the map, stereo frames processed.\nuint64 n_samples\nuint64 n_cells\nuint64 n_frames\n\n# Dropped inputs by reason (same length arrays, sorted by reason).\nstring[] drop_reasons\nuint64[] drop_counts\n\n# Number of training runs, duration of the last one [s], EM iterations and log-likelihood of it.\nuint32 n_trainings\nfloat64 last_training_s\nuint32 last_iterations\nfloat64 last_log_likelihood\n# Stamp of the end of the last training run.\nbuiltin_interfaces/Time last_training_stamp\n================================================================================\nMSG: std_msgs/Header\n# Standard metadata for higher-level stamped data types.\n# This is generally used to communicate timestamped data\n# in a particular coordinate frame.\n\n# Two-integer timestamp that is expressed as seconds and nanoseconds.\nbuiltin_interfaces/Time stamp\n\n# Transform frame with which this data is associated.\nstring frame_id\n================================================================================\nMSG: builtin_interfaces/Time\n# This message communicates ROS Time defined here:\n# https://design.ros2.org/articles/clock_and_time.html\n\n# The seconds component, valid over all int32 values.\nint32 sec\n\n# The nanoseconds component, valid in the range [0, 1e9), to be added to the seconds component.\n# e.g.\n# The time -1.7 seconds is represented as {sec: -2, nanosec: 3e8}\n# The time 1.7 seconds is represented as {sec: 1, nanosec: 7e8}\nuint32 nanosec\n";
+        const SCHEMA_TEXT: &'static str = "# Counters and state of the slipmap online learner.\nstd_msgs/Header header\n\n# True while a training run is in progress; true when training is paused (~/pause_training).\nbool training_active\nbool paused\n\n# Version of the model currently used for prediction (0 = none yet).\nuint32 model_version\n\n# Training samples created, cells in the map, stereo frames processed.\nuint64 n_samples\nuint64 n_cells\nuint64 n_frames\n\n# Dropped inputs by reason (same length arrays, sorted by reason).\nstring[] drop_reasons\nuint64[] drop_counts\n\n# Number of training runs, duration of the last one [s], EM iterations and log-likelihood of it.\nuint32 n_trainings\nfloat64 last_training_s\nuint32 last_iterations\nfloat64 last_log_likelihood\n# Stamp of the end of the last training run.\nbuiltin_interfaces/Time last_training_stamp\n\n# Appearance features in use: ground, ground_colour, rg or texton (\"auto\" until the first image decides).\nstring feature_kind\n================================================================================\nMSG: std_msgs/Header\n# Standard metadata for higher-level stamped data types.\n# This is generally used to communicate timestamped data\n# in a particular coordinate frame.\n\n# Two-integer timestamp that is expressed as seconds and nanoseconds.\nbuiltin_interfaces/Time stamp\n\n# Transform frame with which this data is associated.\nstring frame_id\n================================================================================\nMSG: builtin_interfaces/Time\n# This message communicates ROS Time defined here:\n# https://design.ros2.org/articles/clock_and_time.html\n\n# The seconds component, valid over all int32 values.\nint32 sec\n\n# The nanoseconds component, valid in the range [0, 1e9), to be added to the seconds component.\n# e.g.\n# The time -1.7 seconds is represented as {sec: -2, nanosec: 3e8}\n# The time 1.7 seconds is represented as {sec: 1, nanosec: 7e8}\nuint32 nanosec\n";
         const TYPE_HASH: &'static str =
-            "RIHS01_3d61ecc4ab293af12b66169810e9084417fb69af2b08de4ef76d01743ef57122";
+            "RIHS01_094c897b7bc34196d2a754083164d7fd7e615074134a142303ba9329b1e1c00a";
     }
 
     #[cfg(feature = "ros2")]

@@ -738,6 +738,7 @@ fn diagnostics(
         kv("samples", s.n_samples),
         kv("cells", s.n_cells),
         kv("model_version", s.model_version),
+        kv("feature_kind", &s.feature_kind),
         kv("trainings", s.n_trainings),
         kv("training_active", s.training_active),
         kv("training_paused", s.paused),

@@ -19,7 +19,7 @@ use crate::params::Params;
 /// the drop counters in the status.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum DropReason {
-    /// Image encoding other than mono8 / rgb8 / bgr8 (or disparity not 32FC1).
+    /// Image encoding other than mono8 / mono16 / rgb8 / bgr8 / rgba8 / bgra8 (or disparity not 32FC1).
     BadEncoding,
     /// Image size, step or data length inconsistent.
     BadImageSize,
@@ -269,12 +269,17 @@ impl TryFrom<&Image> for ImageFrame {
     type Error = DropReason;
     fn try_from(m: &Image) -> Result<Self, DropReason> {
         let (w, h) = (m.width, m.height);
-        let ch: u32 = match m.encoding.as_str() {
-            "mono8" | "8UC1" => 1,
-            "rgb8" | "bgr8" | "8UC3" => 3,
+        // (bytes per pixel, channels kept, swap R and B)
+        let (bpp, ch, swap): (u32, u32, bool) = match m.encoding.as_str() {
+            "mono8" | "8UC1" => (1, 1, false),
+            "mono16" | "16UC1" => (2, 1, false),
+            "rgb8" | "8UC3" => (3, 3, false),
+            "bgr8" => (3, 3, true),
+            "rgba8" | "8UC4" => (4, 3, false),
+            "bgra8" => (4, 3, true),
             _ => return Err(DropReason::BadEncoding),
         };
-        if w == 0 || h == 0 || m.step < w.saturating_mul(ch) {
+        if w == 0 || h == 0 || m.step < w.saturating_mul(bpp) {
             return Err(DropReason::BadImageSize);
         }
         let need = (m.step as usize)
@@ -283,16 +288,42 @@ impl TryFrom<&Image> for ImageFrame {
         if m.data.len() < need {
             return Err(DropReason::BadImageSize);
         }
-        let row = (w * ch) as usize;
-        let mut buf = Vec::with_capacity(row * h as usize);
-        for r in 0..h as usize {
-            let s = r * m.step as usize;
-            buf.extend_from_slice(&m.data[s..s + row]);
+        let row_in = (w * bpp) as usize;
+        let rows = || (0..h as usize).map(|r| &m.data[r * m.step as usize..][..row_in]);
+        let mut buf = Vec::with_capacity((w * ch * h) as usize);
+        match bpp {
+            2 => {
+                // 16-bit grey: scaled to 8 bits by the image's own bit depth (10-, 12- and
+                // 16-bit sensors all fill 0..255), so brightness keeps its meaning.
+                let val = |b: &[u8]| {
+                    if m.is_bigendian != 0 {
+                        u16::from_be_bytes([b[0], b[1]])
+                    } else {
+                        u16::from_le_bytes([b[0], b[1]])
+                    }
+                };
+                let max = rows()
+                    .flat_map(|r| r.chunks_exact(2).map(val))
+                    .max()
+                    .unwrap_or(0);
+                let shift = (16 - max.leading_zeros()).saturating_sub(8);
+                for r in rows() {
+                    buf.extend(r.chunks_exact(2).map(|b| (val(b) >> shift).min(255) as u8));
+                }
+            }
+            4 => {
+                for r in rows() {
+                    for px in r.chunks_exact(4) {
+                        buf.extend_from_slice(&px[..3]);
+                    }
+                }
+            }
+            _ => rows().for_each(|r| buf.extend_from_slice(r)),
         }
         let picture = if ch == 1 {
             Picture::Gray(GrayImage::from_raw(w, h, buf).ok_or(DropReason::BadImageSize)?)
         } else {
-            if m.encoding == "bgr8" {
+            if swap {
                 for px in buf.chunks_exact_mut(3) {
                     px.swap(0, 2);
                 }
@@ -549,11 +580,40 @@ mod tests {
             Picture::Rgb(i) => assert_eq!(i.as_raw(), &vec![3, 2, 1, 6, 5, 4]),
             Picture::Gray(_) => panic!("expected rgb"),
         }
-        m.encoding = "16UC1".into();
+        m.encoding = "32FC1".into();
         assert_eq!(
             ImageFrame::try_from(&m).unwrap_err(),
             DropReason::BadEncoding
         );
+        // 12-bit grey in 16 bits, little endian: 4095 -> 255, 2048 -> 128
+        let m16 = Image {
+            width: 3,
+            height: 1,
+            step: 6,
+            encoding: "mono16".into(),
+            data: [4095u16, 2048, 0]
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect(),
+            ..Default::default()
+        };
+        match &*ImageFrame::try_from(&m16).unwrap().picture {
+            Picture::Gray(i) => assert_eq!(i.as_raw(), &vec![255, 128, 0]),
+            Picture::Rgb(_) => panic!("expected grey"),
+        }
+        // bgra8: alpha dropped, channels swapped
+        let m4 = Image {
+            width: 1,
+            height: 1,
+            step: 4,
+            encoding: "bgra8".into(),
+            data: vec![10, 20, 30, 255],
+            ..Default::default()
+        };
+        match &*ImageFrame::try_from(&m4).unwrap().picture {
+            Picture::Rgb(i) => assert_eq!(i.as_raw(), &vec![30, 20, 10]),
+            Picture::Gray(_) => panic!("expected rgb"),
+        }
         m.encoding = "rgb8".into();
         m.data.pop();
         assert_eq!(

@@ -6,17 +6,28 @@
 //! order ([`Input`]) and publish what it returns ([`Output`]), so replay is the node without DDS.
 
 pub mod error;
+mod frames;
 pub mod input;
+mod lookahead;
 pub mod output;
 pub mod params;
+mod patches;
 pub mod persist;
 pub mod pipeline;
+mod prediction;
 pub mod raster;
+pub mod sample;
+mod state;
 pub mod sync;
+mod terrain;
+mod tf;
 pub mod trainer;
+mod training;
+mod traversal;
 
 pub use error::{PipelineError, Result};
 pub use input::{DropReason, Input};
 pub use output::{Output, OutputMsg};
 pub use params::Params;
 pub use pipeline::{em_params, Pipeline, Status};
+pub use sample::Sample;

@@ -13,8 +13,9 @@ use slipmap_msgs::std_msgs::{Float32MultiArray, Header, MultiArrayDimension, Mul
 use slipmap_msgs::RosMessage;
 
 use crate::params::Params;
-use crate::pipeline::{CellInfo, Status};
 use crate::raster::{slip_to_cost, slip_to_speed_pct, WindowGeometry};
+use crate::sample::Sample;
+use crate::state::{CellInfo, Status};
 
 /// Nav2 CostmapFilterInfo type of a speed filter in percent (nav2_costmap_2d SPEED_FILTER_PERCENT).
 pub const SPEED_FILTER_PERCENT: u8 = 1;
@@ -116,6 +117,31 @@ pub fn header(stamp_ns: i64, frame_id: &str) -> Header {
     }
 }
 
+/// The `slipmap_msgs/SlipSample` of a sample (samples topic and sample log), in `frame_id` (the
+/// grid frame, `odom_frame`).
+pub fn sample_msg(s: &Sample, frame_id: &str) -> SlipSample {
+    SlipSample {
+        header: header(s.stamp_ns, frame_id),
+        sample_id: s.id,
+        cell_ix: s.cell.ix,
+        cell_iy: s.cell.iy,
+        cell_x_m: s.cell_centre_m.x,
+        cell_y_m: s.cell_centre_m.y,
+        cell_m: s.cell_m,
+        feature_kind: s.feature_kind.clone(),
+        features: s.features.clone(),
+        slope_deg: s.slope_deg,
+        lateral_slope_deg: s.lateral_slope_deg,
+        slip_pct: s.slip_pct,
+        slip_std_pct: s.slip_std_pct,
+        n_slip_measurements: s.n_slip_measurements,
+        observed_stamp: Time::from_nanos(s.observed_stamp_ns),
+        patch_range_m: s.patch_range_m,
+        traverse_start_stamp: Time::from_nanos(s.traverse_start_ns),
+        traverse_end_stamp: Time::from_nanos(s.traverse_end_ns),
+    }
+}
+
 fn identity_quat() -> Quaternion {
     Quaternion {
         x: 0.0,
@@ -168,6 +194,7 @@ impl Output {
             last_iterations: st.n_iters,
             last_log_likelihood: st.log_likelihood,
             last_training_stamp: Time::from_nanos(st.last_training_stamp_ns),
+            feature_kind: st.feature_kind.clone(),
         };
         Output {
             topic: params.status_topic.clone(),
@@ -242,10 +269,11 @@ pub fn maps(
     stamp_ns: i64,
 ) -> Vec<Output> {
     let pred = |c: CellIdx| cells.get(c).and_then(|i| i.prediction);
-    let cost: Vec<i8> = win.raster(|c| pred(c).map(|p| slip_to_cost(p.slip_pct)).unwrap_or(-1));
+    let cost: Vec<i8> =
+        win.raster(|c| pred(c).map(|p| slip_to_cost(p.slip_mean_pct)).unwrap_or(-1));
     let speed: Vec<i8> = win.raster(|c| {
         pred(c)
-            .map(|p| slip_to_speed_pct(p.slip_pct, params.stop_slip_pct, params.min_speed_pct))
+            .map(|p| slip_to_speed_pct(p.slip_mean_pct, params.stop_slip_pct, params.min_speed_pct))
             .unwrap_or(-1)
     });
     let _ = have_model;

@@ -9,6 +9,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{PipelineError, Result};
 
+/// Accepted values of the `features` parameter.
+pub const FEATURE_CHOICES: [&str; 5] = ["auto", "ground", "ground_colour", "rg", "texton"];
+
 /// Every parameter of the slip-learning pipeline (topics, frames, geometry, learning, outputs).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -66,12 +69,15 @@ pub struct Params {
     /// Largest accepted backward jump of /clock or of a topic's stamps (s) before the map is reset.
     pub clock_jump_reset_s: f64,
     // ---- stereo and cells
-    /// Disparity search range of the internal stereo matcher (px).
+    /// Disparity search range of the internal stereo matcher (full-resolution px); 0 = auto:
+    /// 1.25 times the disparity of the nearest flat ground the camera sees (from the camera
+    /// info and base_link's tf), rounded up to 16 disparities at the matched scale.
     pub max_disparity_px: i64,
     /// Process every n-th synchronised stereo frame (1 = all).
     pub frame_decimation: i64,
     /// Stereo is matched on images shrunk by this factor (1, 2 or 4; box average; 0 = auto: the
-    /// largest that keeps at least 320 px of width). 2 costs about 1/8 of full resolution.
+    /// largest that keeps at least 320 px of width, doubled (up to 4) while the matching cost,
+    /// pixels x disparities, exceeds that of 320x240 with 64). 2 costs about 1/8 of full resolution.
     pub stereo_downsample: i64,
     /// Side of a square terrain cell in the odom plane (m).
     pub cell_m: f64,
@@ -98,7 +104,7 @@ pub struct Params {
     /// Slips outside [-slip_clip_pct, slip_clip_pct] are clipped (%).
     pub slip_clip_pct: f64,
     // ---- features and learning
-    /// Appearance features: `rg` (normalised colour) or `texton` (texton histogram + Isomap).
+    /// Appearance features: `auto` (ground-patch statistics, with colour when the camera has it), `ground`, `ground_colour`, `rg` (normalised colour) or `texton` (texton histogram + Isomap).
     pub features: String,
     /// Patches collected before the texton dictionary and Isomap are fit (texton features only).
     pub featurizer_fit_patches: i64,
@@ -115,6 +121,13 @@ pub struct Params {
     pub em_sub_components: i64,
     /// Constrain slip-curve coefficients to be non-negative (the paper's field setting).
     pub nonneg_theta: bool,
+    /// Offset (deg) of the slip-curve basis' slope scaling `u = (slope + offset) / scale`: slopes
+    /// below `-offset` share the curve's value at `u_min` (the paper: 10).
+    pub curve_slope_offset_deg: f64,
+    /// Scale (deg) of the slip-curve basis' slope scaling (the paper: 30).
+    pub curve_slope_scale_deg: f64,
+    /// Ridge of the slip-curve least squares, relative, times the class's sample count.
+    pub curve_ridge: f64,
     /// Seed of every random number generator in the pipeline.
     pub seed: i64,
     /// Least samples before the first training.
@@ -171,7 +184,7 @@ impl Default for Params {
             sync_tolerance_s: 0.1,
             buffer_len: 200,
             clock_jump_reset_s: 1.0,
-            max_disparity_px: 64,
+            max_disparity_px: 0,
             frame_decimation: 1,
             stereo_downsample: 0,
             cell_m: 0.4,
@@ -183,9 +196,9 @@ impl Default for Params {
             patch_max_range_m: 2.0,
             patch_best_range_m: 1.5,
             min_speed_mps: 0.05,
-            min_slip_measurements: 3,
+            min_slip_measurements: 2,
             slip_clip_pct: 150.0,
-            features: "rg".into(),
+            features: "auto".into(),
             featurizer_fit_patches: 150,
             n_classes: 0,
             max_classes: 6,
@@ -193,6 +206,9 @@ impl Default for Params {
             em_restarts: 5,
             em_sub_components: 8,
             nonneg_theta: false,
+            curve_slope_offset_deg: 25.0,
+            curve_slope_scale_deg: 45.0,
+            curve_ridge: 1e-6,
             seed: 7,
             min_train_samples: 20,
             retrain_every_samples: 20,
@@ -222,7 +238,9 @@ fn range(ok: bool, field: &'static str, value: impl ToString, rule: &'static str
 }
 
 impl Params {
-    /// The stereo downsampling factor used for images `width_px` wide (resolves 0 = auto).
+    /// The stereo downsampling factor for images `width_px` wide by the width rule alone (0 =
+    /// auto: the largest keeping 320 px); the pipeline doubles an auto factor for a large
+    /// disparity range (`terrain::StereoPlan`).
     pub fn stereo_factor(&self, width_px: u32) -> u32 {
         match self.stereo_downsample {
             0 => [4u32, 2]
@@ -301,10 +319,10 @@ impl Params {
             "> 0",
         )?;
         range(
-            (8..=512).contains(&self.max_disparity_px),
+            self.max_disparity_px == 0 || (8..=512).contains(&self.max_disparity_px),
             "max_disparity_px",
             self.max_disparity_px,
-            "in 8..=512",
+            "0 (auto) or in 8..=512",
         )?;
         range(
             (1..=1000).contains(&self.frame_decimation),
@@ -382,10 +400,28 @@ impl Params {
             "> 0",
         )?;
         range(
-            self.features == "rg" || self.features == "texton",
+            self.curve_slope_offset_deg.is_finite() && self.curve_slope_offset_deg >= 0.0,
+            "curve_slope_offset_deg",
+            self.curve_slope_offset_deg,
+            "finite and >= 0",
+        )?;
+        range(
+            pos(self.curve_slope_scale_deg),
+            "curve_slope_scale_deg",
+            self.curve_slope_scale_deg,
+            "> 0",
+        )?;
+        range(
+            self.curve_ridge.is_finite() && self.curve_ridge >= 0.0,
+            "curve_ridge",
+            self.curve_ridge,
+            "finite and >= 0",
+        )?;
+        range(
+            FEATURE_CHOICES.contains(&self.features.as_str()),
             "features",
             &self.features,
-            "one of rg, texton",
+            "one of auto, ground, ground_colour, rg, texton",
         )?;
         range(
             self.featurizer_fit_patches >= 20,

@@ -3,7 +3,8 @@
 //!
 //! Layout of `data_dir`:
 //! - `samples/segment-NNNNNN.mcap`: MCAP files of `slipmap_msgs/msg/SlipSample` (CDR) on
-//!   `/slipmap/samples`. Every sample is flushed to the OS as its own chunk before `append`
+//!   `/slipmap/samples` (the pipeline's [`Sample`]s, converted at the edge: written as
+//!   [`crate::output::sample_msg`] gives them, read back by [`SampleLog::open`]). Every sample is flushed to the OS as its own chunk before `append`
 //!   returns, so a crash (even SIGKILL) loses at most the sample being written. A restart reads
 //!   every complete sample of every segment (a truncated tail is skipped) and starts a new
 //!   segment, so no file is ever rewritten.
@@ -18,10 +19,13 @@ use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use nalgebra::Point2;
+use slipmap_geometry::grid::CellIdx;
 use slipmap_msgs::slipmap_msgs::SlipSample;
 use slipmap_msgs::RosMessage;
 
 use crate::error::{PipelineError, Result};
+use crate::sample::Sample;
 
 /// Topic of the samples inside the sample log.
 pub const SAMPLE_LOG_TOPIC: &str = "/slipmap/samples";
@@ -99,6 +103,29 @@ pub fn read_sample_file(path: &Path) -> Result<(Vec<SlipSample>, bool)> {
     Ok((out, complete))
 }
 
+/// The pipeline sample of a logged message (the inverse of [`crate::output::sample_msg`]
+/// but for the header's frame id).
+pub fn sample_from_msg(m: &SlipSample) -> Sample {
+    Sample {
+        id: m.sample_id,
+        stamp_ns: m.header.stamp.to_nanos(),
+        cell: CellIdx::new(m.cell_ix, m.cell_iy),
+        cell_centre_m: Point2::new(m.cell_x_m, m.cell_y_m),
+        cell_m: m.cell_m,
+        feature_kind: m.feature_kind.clone(),
+        features: m.features.clone(),
+        slope_deg: m.slope_deg,
+        lateral_slope_deg: m.lateral_slope_deg,
+        slip_pct: m.slip_pct,
+        slip_std_pct: m.slip_std_pct,
+        n_slip_measurements: m.n_slip_measurements,
+        observed_stamp_ns: m.observed_stamp.to_nanos(),
+        patch_range_m: m.patch_range_m,
+        traverse_start_ns: m.traverse_start_stamp.to_nanos(),
+        traverse_end_ns: m.traverse_end_stamp.to_nanos(),
+    }
+}
+
 /// The append-only sample log.
 pub struct SampleLog {
     dir: PathBuf,
@@ -111,14 +138,14 @@ pub struct SampleLog {
 impl SampleLog {
     /// Opens the log in `data_dir/samples`, returning every complete sample already logged
     /// (oldest first); new samples go to a new segment.
-    pub fn open(data_dir: &Path) -> Result<(Self, Vec<SlipSample>)> {
+    pub fn open(data_dir: &Path) -> Result<(Self, Vec<Sample>)> {
         let dir = data_dir.join("samples");
         fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
         let mut samples = Vec::new();
         let segs = numbered(&dir, "segment-", ".mcap")?;
         for (_, p) in &segs {
             let (s, _) = read_sample_file(p)?;
-            samples.extend(s);
+            samples.extend(s.iter().map(sample_from_msg));
         }
         let next = segs.last().map(|(n, _)| n + 1).unwrap_or(0);
         let path = dir.join(format!("segment-{next:06}.mcap"));
@@ -159,7 +186,8 @@ impl SampleLog {
         &self.dir
     }
 
-    /// Appends one sample and flushes it to the OS before returning.
+    /// Appends one sample (as [`crate::output::sample_msg`] gives it) and flushes it to the OS
+    /// before returning.
     pub fn append(&mut self, sample: &SlipSample) -> Result<()> {
         let path = self.path.clone();
         let w = self
@@ -289,7 +317,7 @@ mod tests {
         }
         let (mut log, old) = SampleLog::open(dir.path()).unwrap();
         assert_eq!(
-            old.iter().map(|s| s.sample_id).collect::<Vec<_>>(),
+            old.iter().map(|s| s.id).collect::<Vec<_>>(),
             vec![0, 1, 2, 3, 4]
         );
         log.append(&sample(5)).unwrap();
@@ -300,12 +328,37 @@ mod tests {
         let f = fs::OpenOptions::new().write(true).open(&seg0).unwrap();
         f.set_len(len - 7).unwrap();
         let (_log, old) = SampleLog::open(dir.path()).unwrap();
-        let ids: Vec<u64> = old.iter().map(|s| s.sample_id).collect();
+        let ids: Vec<u64> = old.iter().map(|s| s.id).collect();
         assert_eq!(
             ids,
             vec![0, 1, 2, 3, 5],
             "only the record cut in half is lost"
         );
+    }
+
+    #[test]
+    fn samples_round_trip_through_the_message() {
+        let mut m = sample(7);
+        m.header.frame_id = "odom".into();
+        m.cell_ix = -3;
+        m.cell_iy = 12;
+        m.cell_x_m = -1.0;
+        m.cell_y_m = 5.0;
+        m.cell_m = 0.4;
+        m.feature_kind = "rg".into();
+        m.slope_deg = 4.5;
+        m.lateral_slope_deg = -1.25;
+        m.slip_std_pct = 3.0;
+        m.n_slip_measurements = 9;
+        m.observed_stamp = slipmap_msgs::builtin_interfaces::Time::from_nanos(5_500_000_001);
+        m.patch_range_m = 1.45;
+        m.traverse_start_stamp = slipmap_msgs::builtin_interfaces::Time::from_nanos(6_000_000_000);
+        m.traverse_end_stamp = slipmap_msgs::builtin_interfaces::Time::from_nanos(6_900_000_000);
+        let s = sample_from_msg(&m);
+        assert_eq!(s.id, 7);
+        assert_eq!(s.cell, CellIdx::new(-3, 12));
+        assert_eq!(s.traverse_end_ns, 6_900_000_000);
+        assert_eq!(crate::output::sample_msg(&s, "odom"), m);
     }
 
     #[test]

@@ -6,6 +6,8 @@
 //! current longitudinal slope. [`Simulator`] yields the sensor topics of DESIGN.md section 3
 //! (rectified stereo rendered by ray casting, IMU, wheel odometry, visual odometry, tf, clock)
 //! plus ground truth on `/sim/truth/*`, in stamp order, deterministically for a seed.
+//! [`randomize::randomize_world`] draws a whole world and robot from a seed (held-out worlds:
+//! seeds 0-999 use the tuning photos, 1000+ the held-out ones).
 //!
 //! ```no_run
 //! use std::sync::Arc;
@@ -22,6 +24,7 @@
 pub mod bag;
 pub mod config;
 pub mod error;
+pub mod randomize;
 pub mod render;
 pub mod rover;
 pub mod sim;
@@ -30,8 +33,9 @@ pub mod texture;
 pub mod topics;
 pub mod world;
 
-pub use config::{Encoding, SensorsConfig, SlipCurve, WorldConfig};
+pub use config::{Encoding, OdomFrameConfig, SensorsConfig, SlipCurve, WorldConfig};
 pub use error::{Result, SimError};
+pub use randomize::{randomize_world, PhotoSet};
 pub use render::{Intrinsics, RenderedImage, Renderer};
 pub use rover::RoverState;
 pub use sim::{ChannelInfo, Payload, SimMessage, SimParams, Simulator};

@@ -35,9 +35,11 @@ impl Command {
 pub struct RoverState {
     /// Stamp (ns).
     pub stamp_ns: u64,
-    /// True pose of `base_link` (on the ground, x forward, z up) in `odom`.
+    /// True pose of `base_link` (on the ground, x forward, z up) in the world frame of the
+    /// yaml (the same as `odom` unless the world sets `odom_frame`; the simulator converts
+    /// every published pose to odom).
     pub odom_from_base: Isometry3<f64>,
-    /// Heading (rad from odom x) the rover steers by.
+    /// Heading (rad from world x) the rover steers by.
     pub yaw_rad: f64,
     /// True linear velocity of base_link expressed in base_link (m/s).
     pub velocity_in_base_mps: Vector3<f64>,
@@ -61,6 +63,8 @@ pub struct RoverState {
     pub outlier: bool,
     /// Distance driven over ground (m).
     pub odometer_m: f64,
+    /// True while the rover turns on the spot at a sharp corner (zero forward speed).
+    pub turning_in_place: bool,
 }
 
 /// Pure-pursuit follower over a polyline of waypoints.
@@ -69,6 +73,9 @@ struct PathFollower {
     points: Vec<[f64; 2]>,
     looped: bool,
     segment: usize,
+    /// Per waypoint: a sharp corner where the rover stops and turns in place (all false
+    /// without `turn_in_place_deg`).
+    sharp: Vec<bool>,
 }
 
 impl PathFollower {
@@ -93,11 +100,36 @@ impl PathFollower {
             len2.sqrt(),
         )
     }
+    /// Marks the waypoints where the path turns by more than `threshold_deg`.
+    fn mark_sharp_corners(&mut self, threshold_deg: f64) {
+        let n = self.points.len();
+        self.sharp = (0..n)
+            .map(|k| {
+                if !self.looped && (k == 0 || k + 1 == n) {
+                    return false;
+                }
+                turn_angle_deg(
+                    self.points[(k + n - 1) % n],
+                    self.points[k],
+                    self.points[(k + 1) % n],
+                ) > threshold_deg
+            })
+            .collect();
+    }
+
+    /// Whether segment k ends at a sharp corner.
+    fn ends_sharp(&self, k: usize) -> bool {
+        let n = self.points.len();
+        self.sharp.get((k + 1) % n).copied().unwrap_or(false)
+            && (self.looped || k + 1 < self.n_segments())
+    }
+
     /// Advances the segment index and returns the look-ahead point, or None at the path's end.
+    /// The look-ahead never walks past a sharp corner (the rover drives onto it).
     fn target(&mut self, p: [f64; 2], lookahead_m: f64) -> Option<[f64; 2]> {
         loop {
             let (s, _) = self.project(self.segment, p);
-            if s < 1.0 {
+            if s < 1.0 || self.ends_sharp(self.segment) {
                 break;
             }
             if self.segment + 1 >= self.n_segments() {
@@ -117,6 +149,9 @@ impl PathFollower {
         loop {
             let (a, b) = self.seg(k);
             let (_, len) = self.project(k, p);
+            if self.ends_sharp(k) && remaining > len {
+                return Some(b);
+            }
             if remaining <= len || (!self.looped && k + 1 >= self.n_segments()) || steps > 1000 {
                 let f = (remaining / len).min(1.0);
                 return Some([a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f]);
@@ -138,13 +173,31 @@ pub struct Rover {
     y: f64,
     yaw: f64,
     slip_noise_pct: f64,
+    /// Heading (rad) the rover turns to on the spot, while it turns in place.
+    turning_to: Option<f64>,
     outlier_left_s: f64,
     outlier_pct: f64,
     prev_velocity_in_odom: Vector3<f64>,
     state: RoverState,
 }
 
-/// Rotation of base_link in odom from the ground normal (from the gradient) and the heading.
+/// Heading error (rad) below which an on-the-spot turn is done.
+const TURN_DONE_RAD: f64 = 0.01;
+/// Proportional gain of the on-the-spot turn (1/s), before the yaw-rate limit.
+const TURN_GAIN: f64 = 3.0;
+/// Distance (m) to a turn-in-place corner at which the rover counts as on it.
+const CORNER_REACHED_M: f64 = 0.1;
+/// Distance (m) before a turn-in-place corner over which the rover slows down.
+const CORNER_SLOWDOWN_M: f64 = 1.0;
+
+/// Angle (deg, 0..180) by which a path turns at `b` going from `a` through `b` to `c`.
+pub fn turn_angle_deg(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> f64 {
+    let h1 = (b[1] - a[1]).atan2(b[0] - a[0]);
+    let h2 = (c[1] - b[1]).atan2(c[0] - b[0]);
+    wrap_angle(h2 - h1).abs().to_degrees()
+}
+
+/// Rotation of base_link in the world from the ground normal (from the gradient) and the heading.
 fn base_rotation(grad: [f64; 2], yaw: f64) -> Rotation3<f64> {
     let n = Vector3::new(-grad[0], -grad[1], 1.0).normalize();
     let h = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
@@ -160,11 +213,15 @@ impl Rover {
         let p0 = cfg.waypoints_m[0];
         let p1 = cfg.waypoints_m[1];
         let yaw = (p1[1] - p0[1]).atan2(p1[0] - p0[0]);
-        let follower = PathFollower {
+        let mut follower = PathFollower {
             points: cfg.waypoints_m.clone(),
             looped: cfg.loop_path,
             segment: 0,
+            sharp: Vec::new(),
         };
+        if let Some(t) = cfg.turn_in_place_deg {
+            follower.mark_sharp_corners(t);
+        }
         let mut rover = Self {
             noise: world.config.slip_noise.clone(),
             follower,
@@ -172,6 +229,7 @@ impl Rover {
             y: p0[1],
             yaw,
             slip_noise_pct: 0.0,
+            turning_to: None,
             outlier_left_s: 0.0,
             outlier_pct: 0.0,
             prev_velocity_in_odom: Vector3::zeros(),
@@ -190,6 +248,7 @@ impl Rover {
                 class_id: 0,
                 outlier: false,
                 odometer_m: 0.0,
+                turning_in_place: false,
             },
             cfg,
         };
@@ -222,8 +281,52 @@ impl Rover {
         (pose, slope_deg, lateral_deg)
     }
 
+    /// The on-the-spot turn towards `turning_to`, or None when it is done (or not turning).
+    fn turn_command(&mut self) -> Option<Command> {
+        let goal = self.turning_to?;
+        let err = wrap_angle(goal - self.yaw);
+        if err.abs() < TURN_DONE_RAD {
+            self.turning_to = None;
+            return None;
+        }
+        let w = (TURN_GAIN * err).clamp(-self.cfg.max_yaw_rate_rps, self.cfg.max_yaw_rate_rps);
+        Some(Command {
+            speed_mps: 0.0,
+            yaw_rate_rps: w,
+        })
+    }
+
+    /// With turn-in-place corners: starts the turn when the rover reaches the sharp corner
+    /// its segment ends at. Returns the distance left to that corner (None if it is not sharp).
+    fn approach_corner(&mut self, p: [f64; 2]) -> Option<f64> {
+        let k = self.follower.segment;
+        if !self.follower.ends_sharp(k) {
+            return None;
+        }
+        let (_, b) = self.follower.seg(k);
+        let (s, _) = self.follower.project(k, p);
+        let dist = ((b[0] - p[0]).powi(2) + (b[1] - p[1]).powi(2)).sqrt();
+        if s >= 1.0 || dist < CORNER_REACHED_M {
+            self.follower.segment = (k + 1) % self.follower.n_segments();
+            let (a2, b2) = self.follower.seg(self.follower.segment);
+            self.turning_to = Some((b2[1] - a2[1]).atan2(b2[0] - a2[0]));
+            return Some(0.0);
+        }
+        Some(dist)
+    }
+
     fn command(&mut self) -> Command {
         let p = [self.x, self.y];
+        let mut corner_dist = None;
+        if self.cfg.turn_in_place_deg.is_some() {
+            if let Some(c) = self.turn_command() {
+                return c;
+            }
+            corner_dist = self.approach_corner(p);
+            if let Some(c) = self.turn_command() {
+                return c;
+            }
+        }
         let Some(target) = self.follower.target(p, self.cfg.lookahead_m) else {
             return Command::default();
         };
@@ -234,6 +337,10 @@ impl Rover {
         let mut v = self.cfg.speed_mps;
         if alpha.abs() > 0.5 {
             v *= alpha.cos().max(0.3);
+        }
+        if let Some(d) = corner_dist {
+            // Slow down onto a turn-in-place corner.
+            v *= (d / CORNER_SLOWDOWN_M).clamp(0.25, 1.0);
         }
         let curvature = 2.0 * alpha.sin() / dist;
         let w = (v * curvature).clamp(-self.cfg.max_yaw_rate_rps, self.cfg.max_yaw_rate_rps);
@@ -298,6 +405,7 @@ impl Rover {
             class_id: new_class,
             outlier,
             odometer_m: self.state.odometer_m + v_act.abs() * dt_s,
+            turning_in_place: self.turning_to.is_some(),
         };
     }
 }

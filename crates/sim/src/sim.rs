@@ -1,5 +1,14 @@
 //! The streaming simulator: advances the world at the physics rate and yields ROS messages in
 //! stamp order (ties in a fixed topic order), deterministically for a seed.
+//!
+//! The rover moves in the world frame of the yaml; every published pose (VO, tf, wheel
+//! odometry, truth) is expressed in `odom`, which is the world frame moved by the world's
+//! `odom_frame` (identity by default). Sensor models are in `sim/sensors.rs`, ground truth in
+//! `sim/truth.rs`, message building in `sim/ros.rs`.
+
+mod ros;
+mod sensors;
+mod truth;
 
 use std::collections::VecDeque;
 use std::sync::mpsc;
@@ -8,29 +17,26 @@ use std::sync::Arc;
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
-use slipmap_msgs::builtin_interfaces::Time;
-use slipmap_msgs::geometry_msgs::{
-    Point, Pose, PoseWithCovariance, Quaternion, Transform, TransformStamped, Twist,
-    TwistWithCovariance, Vector3 as RosVector3,
-};
-use slipmap_msgs::grid_map_msgs::{GridMap, GridMapInfo};
+use slipmap_msgs::grid_map_msgs::GridMap;
 use slipmap_msgs::nav_msgs::Odometry;
 use slipmap_msgs::rosgraph_msgs::Clock;
 use slipmap_msgs::sensor_msgs::{CameraInfo, Image, Imu};
 use slipmap_msgs::slipmap_msgs::{SlipSample, TerrainCurve, TerrainCurves};
-use slipmap_msgs::std_msgs::{Float32MultiArray, Header, MultiArrayDimension, MultiArrayLayout};
+use slipmap_msgs::std_msgs::{Float32MultiArray, MultiArrayDimension, MultiArrayLayout};
 use slipmap_msgs::tf2_msgs::TFMessage;
 use slipmap_msgs::RosMessage;
 
-use crate::config::{Encoding, SensorsConfig};
+pub use self::ros::camera_info;
+use self::ros::{chan, gauss, gauss3, header, image_msg, odometry, ros_transform, time};
+use self::truth::CellTrace;
+use crate::config::{Encoding, OdomFrameConfig, SensorsConfig};
 use crate::error::{invalid, Result, SimError};
 use crate::render::{Intrinsics, RenderedImage, Renderer};
 use crate::rover::{Rover, RoverState};
 use crate::terrain::mix64;
 use crate::topics;
-use crate::world::{World, CELL_M};
+use crate::world::World;
 
 /// Standard gravity (m/s^2).
 pub const GRAVITY_MPS2: f64 = 9.80665;
@@ -157,154 +163,6 @@ pub struct ChannelInfo {
     pub rate_hz: f64,
 }
 
-fn time(stamp_ns: u64) -> Time {
-    Time::from_nanos(stamp_ns as i64)
-}
-
-fn header(stamp_ns: u64, frame: &str) -> Header {
-    Header {
-        stamp: time(stamp_ns),
-        frame_id: frame.to_string(),
-    }
-}
-
-fn ros_quat(q: &UnitQuaternion<f64>) -> Quaternion {
-    Quaternion {
-        x: q.i,
-        y: q.j,
-        z: q.k,
-        w: q.w,
-    }
-}
-
-fn ros_vec(v: &Vector3<f64>) -> RosVector3 {
-    RosVector3 {
-        x: v.x,
-        y: v.y,
-        z: v.z,
-    }
-}
-
-fn ros_pose(iso: &Isometry3<f64>) -> Pose {
-    let t = iso.translation.vector;
-    Pose {
-        position: Point {
-            x: t.x,
-            y: t.y,
-            z: t.z,
-        },
-        orientation: ros_quat(&iso.rotation),
-    }
-}
-
-fn ros_transform(
-    stamp_ns: u64,
-    parent: &str,
-    child: &str,
-    iso: &Isometry3<f64>,
-) -> TransformStamped {
-    TransformStamped {
-        header: header(stamp_ns, parent),
-        child_frame_id: child.to_string(),
-        transform: Transform {
-            translation: ros_vec(&iso.translation.vector),
-            rotation: ros_quat(&iso.rotation),
-        },
-    }
-}
-
-fn diag6(p: [f64; 6]) -> [f64; 36] {
-    let mut c = [0.0; 36];
-    for (k, v) in p.iter().enumerate() {
-        c[k * 7] = *v;
-    }
-    c
-}
-
-fn diag3(p: [f64; 3]) -> [f64; 9] {
-    let mut c = [0.0; 9];
-    for (k, v) in p.iter().enumerate() {
-        c[k * 4] = *v;
-    }
-    c
-}
-
-fn odometry(
-    stamp_ns: u64,
-    pose: &Isometry3<f64>,
-    lin: &Vector3<f64>,
-    ang: &Vector3<f64>,
-    pose_var: [f64; 6],
-    twist_var: [f64; 6],
-) -> Odometry {
-    Odometry {
-        header: header(stamp_ns, topics::ODOM_FRAME),
-        child_frame_id: topics::BASE_FRAME.to_string(),
-        pose: PoseWithCovariance {
-            pose: ros_pose(pose),
-            covariance: diag6(pose_var),
-        },
-        twist: TwistWithCovariance {
-            twist: Twist {
-                linear: ros_vec(lin),
-                angular: ros_vec(ang),
-            },
-            covariance: diag6(twist_var),
-        },
-    }
-}
-
-fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-    StandardNormal.sample(rng)
-}
-
-fn gauss3(rng: &mut ChaCha8Rng, s: f64) -> Vector3<f64> {
-    Vector3::new(gauss(rng) * s, gauss(rng) * s, gauss(rng) * s)
-}
-
-/// Per-cell accumulator of the true traversal (for /sim/truth/samples).
-#[derive(Debug, Clone)]
-struct CellTrace {
-    ix: i32,
-    iy: i32,
-    start_ns: u64,
-    n: u32,
-    slip_sum: f64,
-    slip_sq: f64,
-    curve_sum: f64,
-    slope_sum: f64,
-    lateral_sum: f64,
-    votes: Vec<u32>,
-}
-
-impl CellTrace {
-    fn new(ix: i32, iy: i32, start_ns: u64, n_classes: usize) -> Self {
-        Self {
-            ix,
-            iy,
-            start_ns,
-            n: 0,
-            slip_sum: 0.0,
-            slip_sq: 0.0,
-            curve_sum: 0.0,
-            slope_sum: 0.0,
-            lateral_sum: 0.0,
-            votes: vec![0; n_classes],
-        }
-    }
-    fn add(&mut self, s: &RoverState) {
-        self.n += 1;
-        self.slip_sum += s.slip_pct;
-        self.slip_sq += s.slip_pct * s.slip_pct;
-        self.curve_sum += s.slip_curve_pct;
-        self.slope_sum += s.slope_deg;
-        self.lateral_sum += s.lateral_slope_deg;
-        if let Some(v) = self.votes.get_mut(s.class_id) {
-            *v += 1;
-        }
-    }
-}
-
 /// Stereo frames rendered ahead of the message stream: while the consumer encodes and writes
 /// one frame, the next ones render on the rayon pool.
 const RENDER_AHEAD: usize = 2;
@@ -359,7 +217,10 @@ pub struct Simulator {
     image_seed: u64,
     tick: u64,
     n_ticks: u64,
-    dt_ns: u64,
+    /// Physics period (s).
+    dt_s: f64,
+    /// `odom_from_world` when the world sets a non-identity `odom_frame`.
+    odom_from_world: Option<Isometry3<f64>>,
     queue: VecDeque<(SimMessage, Option<Side>)>,
     pending: VecDeque<PendingFrame>,
     gyro_bias: Vector3<f64>,
@@ -379,7 +240,8 @@ impl Simulator {
     pub fn new(world: Arc<World>, params: SimParams, seed: u64) -> Result<Self> {
         params.check()?;
         let s = &params.sensors;
-        let dt_ns = 1_000_000_000 / s.physics_rate_hz as u64;
+        // Exact (the same bits as the whole-ns period of rates dividing 1e9).
+        let dt_s = (1e9 / s.physics_rate_hz as f64) * 1e-9;
         let n_ticks = (params.duration_s * s.physics_rate_hz as f64).round() as u64;
         if n_ticks == 0 {
             return Err(invalid(
@@ -416,7 +278,16 @@ impl Simulator {
         let vo_scale = 1.0 + gauss(&mut rng_vo) * s.vo.scale_bias_frac;
         let rover = Rover::new(&world, s.start_stamp_ns);
         let st = rover.state().clone();
-        let yaw = st.yaw_rad;
+        let odom_frame = world
+            .config
+            .odom_frame
+            .as_ref()
+            .filter(|o| !o.is_identity());
+        let odom_from_world = odom_frame.map(odom_from_world_of);
+        let (start, yaw) = match (odom_frame, &odom_from_world) {
+            (Some(o), Some(t)) => (t * st.odom_from_base, st.yaw_rad + o.yaw_deg.to_radians()),
+            _ => (st.odom_from_base, st.yaw_rad),
+        };
         Ok(Self {
             rng_rover: ChaCha8Rng::seed_from_u64(mix64(seed)),
             rng_imu,
@@ -425,18 +296,15 @@ impl Simulator {
             image_seed: mix64(seed ^ 0x4444),
             tick: 0,
             n_ticks,
-            dt_ns,
+            dt_s,
+            odom_from_world,
             queue: VecDeque::new(),
             pending: VecDeque::new(),
             gyro_bias,
             accel_bias,
             imu_yaw_err: 0.0,
-            wheel_pose: (
-                st.odom_from_base.translation.vector.x,
-                st.odom_from_base.translation.vector.y,
-                yaw,
-            ),
-            vo_pose: st.odom_from_base,
+            wheel_pose: (start.translation.vector.x, start.translation.vector.y, yaw),
+            vo_pose: start,
             vo_prev_true: st.odom_from_base,
             vo_scale,
             frame: 0,
@@ -472,10 +340,16 @@ impl Simulator {
         self.tick
     }
 
-    /// The rover's true state at the latest simulated tick (with the camera on, the simulation
-    /// runs a few frames ahead of the messages returned so far).
+    /// The rover's true state at the latest simulated tick, in the world frame (with the
+    /// camera on, the simulation runs a few frames ahead of the messages returned so far).
     pub fn rover_state(&self) -> &RoverState {
         self.rover.state()
+    }
+
+    /// `odom_from_world`: where the world frame of the yaml (the rover's true poses, the
+    /// rendering) lies in `odom` (identity unless the world sets `odom_frame`).
+    pub fn odom_from_world(&self) -> Isometry3<f64> {
+        self.odom_from_world.unwrap_or_else(Isometry3::identity)
     }
 
     /// Left camera pose in base_link.
@@ -586,10 +460,25 @@ impl Simulator {
         self.tick.is_multiple_of(k.max(1))
     }
 
+    /// Stamp (ns) of physics tick `tick`: exact multiples of the period when the rate divides
+    /// 1e9, else rounded down to the ns.
+    fn stamp_of(&self, tick: u64) -> u64 {
+        let s = &self.params.sensors;
+        s.start_stamp_ns + (tick as u128 * 1_000_000_000 / s.physics_rate_hz as u128) as u64
+    }
+
+    /// A true world-frame pose of base_link in `odom`.
+    fn to_odom(&self, world_from_base: &Isometry3<f64>) -> Isometry3<f64> {
+        match &self.odom_from_world {
+            Some(t) => t * world_from_base,
+            None => *world_from_base,
+        }
+    }
+
     fn run_tick(&mut self) {
         let s = self.params.sensors.clone();
-        let dt_s = self.dt_ns as f64 * 1e-9;
-        let stamp = s.start_stamp_ns + self.tick * self.dt_ns;
+        let dt_s = self.dt_s;
+        let stamp = self.stamp_of(self.tick);
         if self.tick > 0 {
             self.rover
                 .step(&self.world, dt_s, stamp, &mut self.rng_rover);
@@ -625,7 +514,7 @@ impl Simulator {
         if self.every(s.truth_rate_hz) {
             let truth = odometry(
                 stamp,
-                &st.odom_from_base,
+                &self.to_odom(&st.odom_from_base),
                 &st.velocity_in_base_mps,
                 &st.angular_velocity_in_base_rps,
                 [0.0; 6],
@@ -697,7 +586,15 @@ impl Simulator {
                     TerrainCurve {
                         terrain: t.name.clone(),
                         class_id: k as u8,
-                        slip_pct: slopes.iter().map(|s| t.slip.slip_pct_at(*s)).collect(),
+                        slip_pct: slopes
+                            .iter()
+                            .map(|s| {
+                                t.slip.slip_pct_at(*s).clamp(
+                                    self.world.config.slip_noise.min_slip_pct,
+                                    self.world.config.slip_noise.max_slip_pct,
+                                )
+                            })
+                            .collect(),
                         slope_deg: slopes,
                     }
                 })
@@ -711,271 +608,6 @@ impl Simulator {
         );
         let grid = self.truth_grid_msg(stamp);
         self.push(topics::TRUTH_GRID, stamp, true, Payload::GridMap(grid));
-    }
-
-    fn truth_grid_msg(&self, stamp: u64) -> GridMap {
-        let g = self.world.truth_grid();
-        let (nx, ny) = (g.nx, g.ny);
-        // grid_map convention: index (r, c) = (0, 0) at the +x,+y corner; r runs along -x,
-        // c along -y; data column-major: data[c * rows + r].
-        let rows = nx;
-        let cols = ny;
-        let layer = |f: &dyn Fn(usize) -> f32| -> Float32MultiArray {
-            let mut data = Vec::with_capacity(rows * cols);
-            for c in 0..cols {
-                for r in 0..rows {
-                    let i = nx - 1 - r;
-                    let j = ny - 1 - c;
-                    data.push(f(j * nx + i));
-                }
-            }
-            Float32MultiArray {
-                layout: MultiArrayLayout {
-                    dim: vec![
-                        MultiArrayDimension {
-                            label: "column_index".into(),
-                            size: cols as u32,
-                            stride: (rows * cols) as u32,
-                        },
-                        MultiArrayDimension {
-                            label: "row_index".into(),
-                            size: rows as u32,
-                            stride: rows as u32,
-                        },
-                    ],
-                    data_offset: 0,
-                },
-                data,
-            }
-        };
-        let layers = vec![
-            "terrain_class".to_string(),
-            "elevation_m".to_string(),
-            "slope_deg".to_string(),
-            "dzdx".to_string(),
-            "dzdy".to_string(),
-        ];
-        let data = vec![
-            layer(&|n| g.class_id[n] as f32),
-            layer(&|n| g.elevation_m[n]),
-            layer(&|n| g.slope_deg[n]),
-            layer(&|n| g.dzdx[n]),
-            layer(&|n| g.dzdy[n]),
-        ];
-        let x0 = g.ix0 as f64 * CELL_M;
-        let y0 = g.iy0 as f64 * CELL_M;
-        let length_x = nx as f64 * CELL_M;
-        let length_y = ny as f64 * CELL_M;
-        GridMap {
-            header: header(stamp, topics::ODOM_FRAME),
-            info: GridMapInfo {
-                resolution: CELL_M,
-                length_x,
-                length_y,
-                pose: Pose {
-                    position: Point {
-                        x: x0 + 0.5 * length_x,
-                        y: y0 + 0.5 * length_y,
-                        z: 0.0,
-                    },
-                    orientation: Quaternion {
-                        x: 0.0,
-                        y: 0.0,
-                        z: 0.0,
-                        w: 1.0,
-                    },
-                },
-            },
-            layers,
-            basic_layers: vec!["terrain_class".to_string()],
-            data,
-            outer_start_index: 0,
-            inner_start_index: 0,
-        }
-    }
-
-    fn trace_cell(&mut self, st: &RoverState) {
-        let p = st.odom_from_base.translation.vector;
-        let ix = (p.x / CELL_M).floor() as i32;
-        let iy = (p.y / CELL_M).floor() as i32;
-        let n_classes = self.world.terrains.len();
-        let same = matches!(&self.cell, Some(c) if c.ix == ix && c.iy == iy);
-        if !same {
-            if let Some(done) = self.cell.take() {
-                let msg = self.cell_sample(&done, st.stamp_ns);
-                self.push(topics::TRUTH_SAMPLES, st.stamp_ns, false, msg);
-            }
-            self.cell = Some(CellTrace::new(ix, iy, st.stamp_ns, n_classes));
-        }
-        if let Some(c) = self.cell.as_mut() {
-            c.add(st);
-        }
-    }
-
-    fn flush_cell(&mut self) -> Option<SimMessage> {
-        let done = self.cell.take()?;
-        let stamp = self.rover.state().stamp_ns;
-        let payload = self.cell_sample(&done, stamp);
-        Some(SimMessage {
-            topic: topics::TRUTH_SAMPLES,
-            stamp_ns: stamp,
-            latched: false,
-            payload,
-        })
-    }
-
-    fn cell_sample(&mut self, c: &CellTrace, end_ns: u64) -> Payload {
-        let n = c.n.max(1) as f64;
-        let mean = c.slip_sum / n;
-        let var = (c.slip_sq / n - mean * mean).max(0.0);
-        let mut best = 0;
-        for (k, v) in c.votes.iter().enumerate() {
-            if *v > c.votes[best] {
-                best = k;
-            }
-        }
-        let id = self.sample_id;
-        self.sample_id += 1;
-        Payload::SlipSample(SlipSample {
-            header: header(end_ns, topics::ODOM_FRAME),
-            sample_id: id,
-            cell_ix: c.ix,
-            cell_iy: c.iy,
-            cell_x_m: (c.ix as f64 + 0.5) * CELL_M,
-            cell_y_m: (c.iy as f64 + 0.5) * CELL_M,
-            cell_m: CELL_M,
-            feature_kind: "truth:class_id,slip_curve_pct".into(),
-            features: vec![best as f64, c.curve_sum / n],
-            slope_deg: c.slope_sum / n,
-            lateral_slope_deg: c.lateral_sum / n,
-            slip_pct: mean,
-            slip_std_pct: var.sqrt(),
-            n_slip_measurements: c.n,
-            observed_stamp: time(c.start_ns),
-            patch_range_m: 0.0,
-            traverse_start_stamp: time(c.start_ns),
-            traverse_end_stamp: time(end_ns),
-        })
-    }
-
-    fn imu(&mut self, st: &RoverState, s: &SensorsConfig, period_s: f64) -> Imu {
-        let c = &s.imu;
-        let rng = &mut self.rng_imu;
-        self.imu_yaw_err += gauss(rng) * c.yaw_drift_deg_per_sqrt_s.to_radians() * period_s.sqrt();
-        let tilt = c.tilt_noise_deg.to_radians();
-        let noise_rot =
-            UnitQuaternion::from_euler_angles(gauss(rng) * tilt, gauss(rng) * tilt, 0.0);
-        let q = UnitQuaternion::from_euler_angles(0.0, 0.0, self.imu_yaw_err)
-            * st.odom_from_base.rotation
-            * noise_rot;
-        let gyro = st.angular_velocity_in_base_rps + self.gyro_bias + gauss3(rng, c.gyro_noise_rps);
-        let specific = st.acceleration_in_odom_mps2 + Vector3::new(0.0, 0.0, GRAVITY_MPS2);
-        let acc = st.odom_from_base.rotation.inverse() * specific
-            + self.accel_bias
-            + gauss3(rng, c.accel_noise_mps2);
-        let yaw_sd = (c.yaw_drift_deg_per_sqrt_s.to_radians()
-            * (self.tick as f64 / s.physics_rate_hz as f64).sqrt())
-        .max(tilt);
-        Imu {
-            header: header(st.stamp_ns, topics::BASE_FRAME),
-            orientation: ros_quat(&q),
-            orientation_covariance: diag3([tilt * tilt, tilt * tilt, yaw_sd * yaw_sd]),
-            angular_velocity: ros_vec(&gyro),
-            angular_velocity_covariance: diag3([c.gyro_noise_rps.powi(2); 3]),
-            linear_acceleration: ros_vec(&acc),
-            linear_acceleration_covariance: diag3([c.accel_noise_mps2.powi(2); 3]),
-        }
-    }
-
-    fn wheel_odom(&mut self, st: &RoverState, s: &SensorsConfig, period_s: f64) -> Odometry {
-        let r = &self.world.config.rover;
-        let (wl, wr) = st.command.wheel_speeds_rps(r);
-        let n = s.wheel_odom.wheel_noise_rps;
-        let wl = wl + gauss(&mut self.rng_wheel) * n;
-        let wr = wr + gauss(&mut self.rng_wheel) * n;
-        let v = 0.5 * r.wheel_radius_m * (wl + wr);
-        let w = r.wheel_radius_m * (wr - wl) / r.track_width_m;
-        let (x, y, yaw) = self.wheel_pose;
-        let (x, y, yaw) = if self.tick == 0 {
-            (x, y, yaw)
-        } else {
-            let mid = yaw + 0.5 * w * period_s;
-            (
-                x + v * mid.cos() * period_s,
-                y + v * mid.sin() * period_s,
-                yaw + w * period_s,
-            )
-        };
-        self.wheel_pose = (x, y, yaw);
-        let pose = Isometry3::from_parts(
-            Translation3::new(x, y, 0.0),
-            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
-        );
-        let sv = (r.wheel_radius_m * n).powi(2) * 0.5;
-        let sw = (2.0 * r.wheel_radius_m * n / r.track_width_m).powi(2) * 0.5;
-        let d = st.odometer_m.max(0.01);
-        odometry(
-            st.stamp_ns,
-            &pose,
-            &Vector3::new(v, 0.0, 0.0),
-            &Vector3::new(0.0, 0.0, w),
-            [0.01 * d, 0.01 * d, 1e6, 1e6, 1e6, 0.001 * d],
-            [sv, 1e-6, 1e6, 1e6, 1e6, sw],
-        )
-    }
-
-    fn visual_odom(
-        &mut self,
-        st: &RoverState,
-        s: &SensorsConfig,
-        period_s: f64,
-    ) -> (Odometry, TFMessage) {
-        let c = &s.vo;
-        let rel_true = self.vo_prev_true.inverse() * st.odom_from_base;
-        self.vo_prev_true = st.odom_from_base;
-        let t = rel_true.translation.vector;
-        let dist = t.norm();
-        let rng = &mut self.rng_vo;
-        let sd = c.translation_noise_frac * dist + c.translation_noise_m;
-        let t_noisy = t * self.vo_scale + gauss3(rng, sd);
-        let rot_noise =
-            UnitQuaternion::from_scaled_axis(gauss3(rng, c.rotation_noise_deg.to_radians()));
-        let rel = Isometry3::from_parts(Translation3::from(t_noisy), rel_true.rotation * rot_noise);
-        let (lin, ang) = if self.tick == 0 {
-            (Vector3::zeros(), Vector3::zeros())
-        } else {
-            (t_noisy / period_s, rel.rotation.scaled_axis() / period_s)
-        };
-        if self.tick > 0 {
-            self.vo_pose *= rel;
-        }
-        let sv = (sd / period_s).powi(2);
-        let sr = (c.rotation_noise_deg.to_radians() / period_s).powi(2);
-        let d = st.odometer_m.max(0.01);
-        let odo = odometry(
-            st.stamp_ns,
-            &self.vo_pose,
-            &lin,
-            &ang,
-            [
-                (0.01 * d).powi(2) + 1e-6,
-                (0.01 * d).powi(2) + 1e-6,
-                (0.01 * d).powi(2) + 1e-6,
-                1e-4,
-                1e-4,
-                1e-4 * d,
-            ],
-            [sv, sv, sv, sr, sr, sr],
-        );
-        let tf = TFMessage {
-            transforms: vec![ros_transform(
-                st.stamp_ns,
-                topics::ODOM_FRAME,
-                topics::BASE_FRAME,
-                &self.vo_pose,
-            )],
-        };
-        (odo, tf)
     }
 
     fn emit_stereo(&mut self, st: &RoverState, s: &SensorsConfig, stamp: u64) {
@@ -1053,59 +685,13 @@ impl Iterator for Simulator {
     }
 }
 
-fn chan<T: RosMessage>(topic: &'static str, latched: bool, rate_hz: f64) -> ChannelInfo {
-    let sensor_data = topic.starts_with("/stereo/") || topic == topics::IMU;
-    ChannelInfo {
-        topic,
-        type_name: T::TYPE_NAME,
-        schema_text: T::SCHEMA_TEXT,
-        latched,
-        sensor_data,
-        rate_hz,
-    }
-}
-
-/// CameraInfo of a rectified camera; `baseline_m` > 0 for the right camera (`P[3]` = -fx * B).
-pub fn camera_info(stamp_ns: u64, frame: &str, intr: &Intrinsics, baseline_m: f64) -> CameraInfo {
-    let (fx, fy, cx, cy) = (intr.fx_px, intr.fy_px, intr.cx_px, intr.cy_px);
-    CameraInfo {
-        header: header(stamp_ns, frame),
-        height: intr.height,
-        width: intr.width,
-        distortion_model: "plumb_bob".into(),
-        d: vec![0.0; 5],
-        k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
-        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [
-            fx,
-            0.0,
-            cx,
-            -fx * baseline_m,
-            0.0,
-            fy,
-            cy,
-            0.0,
-            0.0,
-            0.0,
-            1.0,
-            0.0,
-        ],
-        binning_x: 0,
-        binning_y: 0,
-        roi: Default::default(),
-    }
-}
-
-fn image_msg(stamp_ns: u64, frame: &str, data: Vec<u8>, intr: &Intrinsics, enc: Encoding) -> Image {
-    Image {
-        header: header(stamp_ns, frame),
-        height: intr.height,
-        width: intr.width,
-        encoding: enc.ros_name().into(),
-        is_bigendian: 0,
-        step: intr.width * enc.channels() as u32,
-        data,
-    }
+/// `odom_from_world` of a world's `odom_frame`.
+pub fn odom_from_world_of(o: &OdomFrameConfig) -> Isometry3<f64> {
+    let t = o.translation_m;
+    Isometry3::from_parts(
+        Translation3::new(t[0], t[1], t[2]),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, o.yaw_deg.to_radians()),
+    )
 }
 
 /// Converts an output error into a [`SimError::Output`].

@@ -297,6 +297,38 @@ pub struct ClassMap {
     pub classes: Vec<u8>,
 }
 
+/// [x_min, y_min, x_max, y_max] of a shape, padded by 1 um so that rounding at the edge can
+/// never exclude a point the exact test includes.
+fn bounding_box(shape: &Shape) -> [f64; 4] {
+    const PAD: f64 = 1e-6;
+    let b = match shape {
+        Shape::Circle { center_m, radius_m } => [
+            center_m[0] - radius_m,
+            center_m[1] - radius_m,
+            center_m[0] + radius_m,
+            center_m[1] + radius_m,
+        ],
+        Shape::Rect { min_m, max_m } => [min_m[0], min_m[1], max_m[0], max_m[1]],
+        Shape::Polygon { points_m } => points_m.iter().fold(
+            [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+            |b, p| {
+                [
+                    b[0].min(p[0]),
+                    b[1].min(p[1]),
+                    b[2].max(p[0]),
+                    b[3].max(p[1]),
+                ]
+            },
+        ),
+    };
+    [b[0] - PAD, b[1] - PAD, b[2] + PAD, b[3] + PAD]
+}
+
 fn inside(shape: &Shape, x: f64, y: f64) -> bool {
     match shape {
         Shape::Circle { center_m, radius_m } => {
@@ -345,7 +377,9 @@ impl ClassMap {
         let mut patches = Vec::with_capacity(cfg.patches.len());
         for (k, p) in cfg.patches.iter().enumerate() {
             let field = format!("class_map.patches[{k}]");
-            patches.push((id_of(&p.terrain, &field)?, p.shape(&field)?));
+            let shape = p.shape(&field)?;
+            let bbox = bounding_box(&shape);
+            patches.push((id_of(&p.terrain, &field)?, shape, bbox));
         }
         let res = cfg.resolution_m;
         let nx = (size_m[0] / res).ceil() as usize + 1;
@@ -364,8 +398,10 @@ impl ClassMap {
                 } else {
                     (x, y)
                 };
-                for (id, shape) in &patches {
-                    if inside(shape, qx, qy) {
+                for (id, shape, b) in &patches {
+                    // The box test only skips points outside the shape (many-patch worlds).
+                    let in_box = qx >= b[0] && qx <= b[2] && qy >= b[1] && qy <= b[3];
+                    if in_box && inside(shape, qx, qy) {
                         classes[iy * nx + ix] = *id;
                     }
                 }

@@ -44,7 +44,7 @@ fn resolve(base_dir: &Path, p: &Path) -> PathBuf {
     }
 }
 
-fn load_dem(path: &Path, crop_px: Option<[u32; 4]>) -> Result<(usize, usize, Vec<f64>)> {
+pub(crate) fn load_dem(path: &Path, crop_px: Option<[u32; 4]>) -> Result<(usize, usize, Vec<f64>)> {
     let err = |message: String| SimError::LoadData {
         what: "DEM".into(),
         path: path.to_path_buf(),

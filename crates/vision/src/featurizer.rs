@@ -5,6 +5,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, VisionError};
+use crate::ground::{ground_dim, ground_features, GroundPatch, GROUND_N_SIDE};
 use crate::isomap::{Isomap, IsomapParams};
 use crate::patch::PatchRef;
 use crate::rg::mean_rg;
@@ -18,6 +19,29 @@ pub enum FeatureKind {
     Rg,
     /// Texton histogram embedded by Isomap (default 2 features); works on grey too.
     Texton,
+    /// Range-robust statistics of a ground-rectified patch (3 features: brightness, contrast,
+    /// blotchiness); no fit; works on grey and colour cameras ([`crate::ground`]).
+    Ground,
+    /// [`FeatureKind::Ground`] plus normalised chromaticity (r, g) of the mean colour (5
+    /// features); needs colour.
+    GroundColour,
+}
+
+impl FeatureKind {
+    /// The name used in parameters, sample tables and reports (`rg`, `texton`, `ground`, `ground_colour`).
+    pub fn name(self) -> &'static str {
+        match self {
+            FeatureKind::Rg => "rg",
+            FeatureKind::Texton => "texton",
+            FeatureKind::Ground => "ground",
+            FeatureKind::GroundColour => "ground_colour",
+        }
+    }
+
+    /// True for kinds that need no fit (features of a patch never change).
+    pub fn is_fixed(self) -> bool {
+        !matches!(self, FeatureKind::Texton)
+    }
 }
 
 impl std::str::FromStr for FeatureKind {
@@ -26,10 +50,12 @@ impl std::str::FromStr for FeatureKind {
         match s {
             "rg" => Ok(FeatureKind::Rg),
             "texton" => Ok(FeatureKind::Texton),
+            "ground" => Ok(FeatureKind::Ground),
+            "ground_colour" => Ok(FeatureKind::GroundColour),
             other => Err(VisionError::InvalidParam {
                 field: "features",
                 value: other.to_string(),
-                rule: "rg or texton",
+                rule: "rg, texton, ground or ground_colour",
             }),
         }
     }
@@ -137,17 +163,18 @@ impl Featurizer {
             });
         }
         match params.kind {
-            FeatureKind::Rg => {
-                // validate: every training patch must give rg
-                patches
-                    .par_iter()
-                    .map(|p| mean_rg(*p).map(|_| ()))
-                    .collect::<Result<Vec<()>>>()?;
-                Ok(Featurizer {
+            FeatureKind::Rg | FeatureKind::Ground | FeatureKind::GroundColour => {
+                // validate: every training patch must give features
+                let f = Featurizer {
                     params: params.clone(),
                     dictionary: None,
                     isomap: None,
-                })
+                };
+                patches
+                    .par_iter()
+                    .map(|p| f.transform(*p).map(|_| ()))
+                    .collect::<Result<Vec<()>>>()?;
+                Ok(f)
             }
             FeatureKind::Texton => {
                 let dict = TextonDictionary::fit(&params.texton, patches)?;
@@ -177,9 +204,41 @@ impl Featurizer {
 
     /// Number of features per patch.
     pub fn dim(&self) -> usize {
-        match &self.isomap {
-            Some(iso) => iso.dim_out,
-            None => 2,
+        match (&self.isomap, self.params.kind) {
+            (Some(iso), _) => iso.dim_out,
+            (None, FeatureKind::Ground) => ground_dim(false),
+            (None, FeatureKind::GroundColour) => ground_dim(true),
+            (None, _) => 2,
+        }
+    }
+
+    /// A featurizer of a kind that needs no fit (`rg`, `ground`, `ground_colour`).
+    pub fn fixed(kind: FeatureKind) -> Result<Self> {
+        if !kind.is_fixed() {
+            return Err(VisionError::InvalidParam {
+                field: "kind",
+                value: kind.name().into(),
+                rule: "a kind that needs no fit (rg, ground, ground_colour)",
+            });
+        }
+        Ok(Featurizer {
+            params: FeaturizerParams::new(kind),
+            dictionary: None,
+            isomap: None,
+        })
+    }
+
+    /// Features of a ground-rectified cell (`ground` kinds; an error for the others, whose
+    /// features come from image crops).
+    pub fn transform_ground(&self, patch: &GroundPatch) -> Result<Vec<f64>> {
+        match self.params.kind {
+            FeatureKind::Ground => ground_features(patch, false),
+            FeatureKind::GroundColour => ground_features(patch, true),
+            k => Err(VisionError::InvalidParam {
+                field: "kind",
+                value: k.name().into(),
+                rule: "ground or ground_colour for rectified cells",
+            }),
         }
     }
 
@@ -211,7 +270,12 @@ impl Featurizer {
                 let h = hist_map(self.params.hellinger, d.histogram(patch)?);
                 iso.transform(&h)
             }
-            _ => mean_rg(patch).map(|v| v.to_vec()),
+            _ => match self.params.kind {
+                FeatureKind::Ground | FeatureKind::GroundColour => {
+                    self.transform_ground(&GroundPatch::from_crop(patch, GROUND_N_SIDE)?)
+                }
+                _ => mean_rg(patch).map(|v| v.to_vec()),
+            },
         }
     }
 

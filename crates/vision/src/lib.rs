@@ -9,6 +9,7 @@
 pub mod error;
 pub mod featurizer;
 pub mod filters;
+pub mod ground;
 pub mod isomap;
 mod kmeans;
 pub mod patch;
@@ -18,6 +19,7 @@ pub mod texton;
 pub use error::{Result, VisionError};
 pub use featurizer::{FeatureKind, Featurizer, FeaturizerParams};
 pub use filters::FilterBank;
+pub use ground::{ground_features, GroundPatch, IntegralImage};
 pub use isomap::{Components, Isomap, IsomapParams, Landmarks};
 pub use patch::{Patch, PatchRef, Plane};
 pub use rg::mean_rg;

@@ -24,3 +24,6 @@ uint32 last_iterations
 float64 last_log_likelihood
 # Stamp of the end of the last training run.
 builtin_interfaces/Time last_training_stamp
+
+# Appearance features in use: ground, ground_colour, rg or texton ("auto" until the first image decides).
+string feature_kind

@@ -166,7 +166,7 @@ pub fn featurize_runs(
         .map_err(|e| row_error(table, train, &train_v, e))?;
     let ftrain = match fz.params.kind {
         FeatureKind::Texton => fz.train_features(),
-        FeatureKind::Rg => fz
+        _ => fz
             .transform_batch(&train_v)
             .map_err(|e| row_error(table, train, &train_v, e))?,
     };

@@ -276,18 +276,47 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         !args.quiet,
     )?;
     writer.finish()?;
-    let report = build_report(&params, &pipeline, &run, n_reloaded, !args.no_timing);
+    let costmap = score_costmaps(&args.bag, &out_bag, &params, &run);
+    let mut report = build_report(&params, &pipeline, &run, n_reloaded, !args.no_timing);
+    if let Some(r) = report.as_object_mut() {
+        let v = costmap.as_ref().map(|s| s.to_json());
+        r.insert("costmap".into(), v.unwrap_or(serde_json::Value::Null));
+    }
     let text = serde_json::to_string_pretty(&report)? + "\n";
     std::fs::write(args.out.join("report.json"), &text).context("writing report.json")?;
     if let Err(e) = plots::write_all(&args.out, &pipeline, &run) {
         tracing::warn!("plots not written: {e:#}");
     }
     print_summary(&report);
+    if let Some(s) = &costmap {
+        print!("{}", s.table());
+    }
     Ok(())
+}
+
+/// The costmap score (`slipmap score`) of this replay's costmaps when the bag has the truth
+/// grid and curves; a failure is logged, not fatal (the report's `costmap` is then null).
+fn score_costmaps(
+    bag: &Path,
+    outputs: &Path,
+    params: &Params,
+    run: &ReplayRun,
+) -> Option<crate::score::CostmapScore> {
+    if run.truth_grid.is_none() || run.truth_curves.is_none() || run.n_costmaps == 0 {
+        return None;
+    }
+    crate::cmd::score::score_bags(outputs, bag, params)
+        .map_err(|e| tracing::warn!("costmap score not computed: {e:#}"))
+        .ok()
 }
 
 fn rms(v: &[f64]) -> Option<f64> {
     (!v.is_empty()).then(|| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt())
+}
+
+/// Mean of `v` (the signed bias of an error list); `None` when empty.
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
 fn round(x: f64, digits: i32) -> f64 {
@@ -497,7 +526,7 @@ pub fn build_report(
             slip_err.push(s.slip_pct - t.slip_pct);
         }
     }
-    let all: Vec<SlipSample> = pipeline.samples().to_vec();
+    let all = pipeline.samples();
     let sc = if run.truth_samples.is_empty() && run.truth_ticks.is_empty() {
         None
     } else {
@@ -527,6 +556,7 @@ pub fn build_report(
     let p99 = percentile(&run.frame_ms, 0.99).map(|x| round(x, 2));
     json!({
         "slope_rms_deg": rms(&slope_err).map(|x| round(x, 3)),
+        "slope_bias_deg": mean(&slope_err).map(|x| round(x, 3)),
         "slip_measurement_rms_pct": rms(&slip_err).map(|x| round(x, 3)),
         "samples": run.samples.len(),
         "samples_total": all.len(),
@@ -544,7 +574,7 @@ pub fn build_report(
         "model_version": st.model_version,
         "bag_seconds": round(run.bag_s, 3),
         "drops": st.drops,
-        "features": params.features,
+        "features": st.feature_kind,
         "plots": {
             "slip_curves.png": "left: measured slip (%, y, -20..100) vs slope (deg, x, -20..20) per sample, coloured by learnt class, with the learnt curves; right: the same samples coloured by true terrain with the true curves",
             "costmap.png": "left: predicted slip of the final window (0 % black .. 100 % white, unknown blue); right: true slip-curve value at the true slope per cell, same scale, odom x to the right, y up",
@@ -564,8 +594,9 @@ fn print_summary(r: &serde_json::Value) {
         r["samples"], r["frames"], r["models"]
     );
     println!(
-        "slope RMS: {} deg   slip measurement RMS: {} %",
+        "slope RMS: {} deg (bias {})   slip measurement RMS: {} %",
         f(&r["slope_rms_deg"]),
+        f(&r["slope_bias_deg"]),
         f(&r["slip_measurement_rms_pct"])
     );
     if let Some(sc) = r["scenarios"].as_object() {

@@ -232,7 +232,8 @@ VECTORS = [
         "n_samples": 120, "n_cells": 900, "n_frames": 1500,
         "drop_reasons": ["no_features", "slow"], "drop_counts": [4, 11],
         "n_trainings": 5, "last_training_s": 0.75, "last_iterations": 37,
-        "last_log_likelihood": -345.5, "last_training_stamp": t(40, 0)}),
+        "last_log_likelihood": -345.5, "last_training_stamp": t(40, 0),
+        "feature_kind": "ground"}),
     ("slipmap_msgs/msg/TerrainCurves", {
         "header": hdr(0, 0, "odom"), "curves": [curve("sand", 3, 4), curve("asphalt", 2, 0)]}),
 ]

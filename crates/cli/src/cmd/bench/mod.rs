@@ -1,11 +1,13 @@
 //! `slipmap bench`: speed benchmarks that time slipmap against a named anchor in the same run
-//! and print the ratio (never pass/fail timings).
+//! and print the ratio (never pass/fail timings), and `bench worlds`, the accuracy of the shipped
+//! defaults over randomized simulated worlds against the terrain-blind baseline.
 
 pub mod em;
 pub mod node;
 pub mod pipeline;
 pub mod stereo;
 pub mod vision;
+pub mod worlds;
 
 /// Command-line arguments of `slipmap bench`.
 #[derive(Debug, clap::Args)]
@@ -26,6 +28,9 @@ enum Which {
     Pipeline(pipeline::Args),
     /// Node memory (RSS) over time with no subscriber.
     Node(node::Args),
+    /// Accuracy over randomized worlds (`sim --randomize N`): simulate, replay with the shipped
+    /// defaults, score the costmaps against the terrain-blind baseline.
+    Worlds(worlds::Args),
 }
 
 /// Runs the selected benchmark.
@@ -36,5 +41,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Which::Stereo(a) => stereo::run(a),
         Which::Pipeline(a) => pipeline::run(a),
         Which::Node(a) => node::run(a),
+        Which::Worlds(a) => worlds::run(a),
     }
 }

@@ -1,0 +1,301 @@
+//! The walk in stamp order: images mark the cells in view, each costmap's known cells are
+//! compared with their true slip (module doc of `score` has the definitions).
+
+use std::collections::BTreeMap;
+
+use super::metrics::{percent, ratio, ErrorStats};
+use super::report::{
+    round3, BaselineScore, Baselines, CellSkips, ClassAhead, ClassScore, CostmapCounts,
+    CostmapScore, ImageCounts, Stats,
+};
+use super::truth::{heading_rad, CellMiss, Truth};
+use super::view::{CameraView, SeenCells};
+use super::wedge::Wedge;
+
+/// Lowest slip (%) a costmap cell can hold.
+pub const COSTMAP_MIN_PCT: f64 = 0.0;
+/// Highest slip (%) a costmap cell can hold.
+pub const COSTMAP_MAX_PCT: f64 = 100.0;
+
+/// One costmap as a grid of predictions (no message types).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CostmapFrame {
+    /// Header stamp (ns).
+    pub stamp_ns: i64,
+    /// Odom x (m) of the (0, 0) cell's outer corner (OccupancyGrid `info.origin`).
+    pub origin_x_m: f64,
+    /// Odom y (m) of that corner.
+    pub origin_y_m: f64,
+    /// Yaw of the origin pose (rad).
+    pub yaw_rad: f64,
+    /// Cell side (m).
+    pub cell_m: f64,
+    /// Cells per row (along the grid's x).
+    pub width: usize,
+    /// Rows (along the grid's y).
+    pub height: usize,
+    /// Predicted slip (%) per cell, row-major from the origin; `None` = unknown.
+    pub slip_pct: Vec<Option<f64>>,
+}
+
+impl CostmapFrame {
+    /// An occupancy value as a prediction: -1 unknown, 0..100 the slip %, anything else NaN.
+    pub fn occupancy_slip_pct(v: i8) -> Option<f64> {
+        match v {
+            -1 => None,
+            0..=100 => Some(f64::from(v)),
+            _ => Some(f64::NAN),
+        }
+    }
+
+    /// Odom centre (m) of the cell at row-major index `i`.
+    pub fn centre_of(&self, i: usize) -> (f64, f64) {
+        let (col, row) = (i % self.width.max(1), i / self.width.max(1));
+        let (gx, gy) = (
+            (col as f64 + 0.5) * self.cell_m,
+            (row as f64 + 0.5) * self.cell_m,
+        );
+        let (s, c) = self.yaw_rad.sin_cos();
+        (
+            self.origin_x_m + c * gx - s * gy,
+            self.origin_y_m + s * gx + c * gy,
+        )
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct ClassAcc {
+    all: ErrorStats,
+    ahead: ErrorStats,
+    blind_ahead: ErrorStats,
+    seen_ahead: u64,
+}
+
+#[derive(Debug, Clone, Default)]
+struct Acc {
+    all: ErrorStats,
+    ahead: ErrorStats,
+    blind_all: ErrorStats,
+    blind_ahead: ErrorStats,
+    zero_all: ErrorStats,
+    zero_ahead: ErrorStats,
+    seen_ahead: u64,
+    known_ahead_never_seen: u64,
+    classes: BTreeMap<u8, ClassAcc>,
+    costmaps: CostmapCounts,
+    images: ImageCounts,
+    cells: CellSkips,
+}
+
+/// Scores costmaps fed in stamp order against the truth.
+#[derive(Debug, Clone)]
+pub struct Scorer {
+    truth: Truth,
+    view: CameraView,
+    wedge: Wedge,
+    cell_m: f64,
+    image_stamps_ns: Vec<i64>,
+    next_image: usize,
+    seen: SeenCells,
+    last_stamp_ns: Option<i64>,
+    acc: Acc,
+}
+
+impl Scorer {
+    /// A scorer for costmaps of `cell_m` cells; `image_stamps_ns` are the left images' stamps.
+    pub fn new(
+        truth: Truth,
+        view: CameraView,
+        mut image_stamps_ns: Vec<i64>,
+        cell_m: f64,
+        wedge: Wedge,
+    ) -> Self {
+        image_stamps_ns.sort_unstable();
+        let mut acc = Acc::default();
+        for c in truth.curves.iter() {
+            acc.classes.insert(c.class_id, ClassAcc::default());
+        }
+        Self {
+            truth,
+            view,
+            wedge,
+            cell_m,
+            image_stamps_ns,
+            next_image: 0,
+            seen: SeenCells::new(cell_m),
+            last_stamp_ns: None,
+            acc,
+        }
+    }
+
+    /// Adds the view of every image up to and including `stamp_ns`.
+    fn advance_images(&mut self, stamp_ns: i64) {
+        while let Some(&t) = self.image_stamps_ns.get(self.next_image) {
+            if t > stamp_ns {
+                break;
+            }
+            self.next_image += 1;
+            self.acc.images.read += 1;
+            match self.truth.poses.nearest(t) {
+                Ok(pose) => {
+                    let pose = *pose;
+                    self.seen.observe(&self.view, &pose, &self.truth.grid);
+                    self.acc.images.used += 1;
+                }
+                Err(_) => self.acc.images.skipped_no_pose += 1,
+            }
+        }
+    }
+
+    /// Scores one costmap (costmaps must come in non-decreasing stamp order; earlier ones are
+    /// skipped and counted).
+    pub fn add_costmap(&mut self, f: &CostmapFrame) {
+        let a = &mut self.acc;
+        a.costmaps.read += 1;
+        if self.last_stamp_ns.is_some_and(|t| f.stamp_ns < t) {
+            a.costmaps.skipped_out_of_order += 1;
+            return;
+        }
+        if (f.cell_m - self.cell_m).abs() > 1e-6 || f.slip_pct.len() != f.width * f.height {
+            a.costmaps.skipped_bad_geometry += 1;
+            return;
+        }
+        self.last_stamp_ns = Some(f.stamp_ns);
+        self.advance_images(f.stamp_ns);
+        let pose = match self.truth.poses.nearest(f.stamp_ns) {
+            Ok(p) => *p,
+            Err(super::truth::PoseMiss::OutsideRange) => {
+                self.acc.costmaps.skipped_outside_pose_range += 1;
+                return;
+            }
+            Err(super::truth::PoseMiss::Gap) => {
+                self.acc.costmaps.skipped_pose_gap += 1;
+                return;
+            }
+        };
+        let heading = heading_rad(&pose);
+        let base = (pose.translation.x, pose.translation.y);
+        let (truth, wedge, seen) = (&self.truth, &self.wedge, &self.seen);
+        let a = &mut self.acc;
+        a.costmaps.scored += 1;
+        for (i, v) in f.slip_pct.iter().enumerate() {
+            let Some(pred) = *v else { continue };
+            if !pred.is_finite() {
+                a.cells.nan_prediction += 1;
+                continue;
+            }
+            let (x, y) = f.centre_of(i);
+            let cell = match truth.grid.cell(x, y) {
+                Ok(c) => c,
+                Err(CellMiss::OutsideGrid) => {
+                    a.cells.outside_truth_grid += 1;
+                    continue;
+                }
+                Err(CellMiss::NanTruth) => {
+                    a.cells.nan_truth += 1;
+                    continue;
+                }
+                Err(CellMiss::UnknownClass) => {
+                    a.cells.unknown_class += 1;
+                    continue;
+                }
+            };
+            let Some(curve) = truth.curves.get(cell.class_id) else {
+                a.cells.unknown_class += 1;
+                continue;
+            };
+            let slope = cell.slope_along_deg(heading);
+            // A costmap holds 0..100 %: the truth and the terrain-blind prediction are read
+            // through the same range (a downhill negative slip costs nothing).
+            let t = curve.slip_at(slope).clamp(COSTMAP_MIN_PCT, COSTMAP_MAX_PCT);
+            let blind = truth
+                .curves
+                .terrain_blind_at(slope)
+                .clamp(COSTMAP_MIN_PCT, COSTMAP_MAX_PCT);
+            let class = a.classes.entry(cell.class_id).or_default();
+            a.all.add_pair(pred, t);
+            a.blind_all.add_pair(blind, t);
+            a.zero_all.add_pair(0.0, t);
+            class.all.add_pair(pred, t);
+            if wedge.contains(base, heading, x, y) {
+                a.ahead.add_pair(pred, t);
+                a.blind_ahead.add_pair(blind, t);
+                a.zero_ahead.add_pair(0.0, t);
+                class.ahead.add_pair(pred, t);
+                class.blind_ahead.add_pair(blind, t);
+                if !seen.contains(seen.cell_of(x, y)) {
+                    a.known_ahead_never_seen += 1;
+                }
+            }
+        }
+        for (idx, (x, y)) in wedge.cells(base, heading, self.cell_m) {
+            if !seen.contains(idx) {
+                continue;
+            }
+            a.seen_ahead += 1;
+            if let Ok(c) = truth.grid.cell(x, y) {
+                if let Some(k) = a.classes.get_mut(&c.class_id) {
+                    k.seen_ahead += 1;
+                }
+            }
+        }
+    }
+
+    /// The score so far.
+    pub fn finish(&self) -> CostmapScore {
+        let a = &self.acc;
+        let n_maps = a.costmaps.scored;
+        let per_map = |n: u64| (n_maps > 0).then(|| n as f64 / n_maps as f64);
+        let mut per_class = BTreeMap::new();
+        for c in self.truth.curves.iter() {
+            let k = a.classes.get(&c.class_id).copied().unwrap_or_default();
+            let name = if per_class.contains_key(&c.name) {
+                format!("{}_{}", c.name, c.class_id)
+            } else {
+                c.name.clone()
+            };
+            per_class.insert(
+                name,
+                ClassScore {
+                    class_id: c.class_id,
+                    ahead: ClassAhead {
+                        stats: Stats::from(&k.ahead),
+                        seen_cells: k.seen_ahead,
+                        coverage_pct: round3(percent(k.ahead.n(), k.seen_ahead)),
+                        terrain_blind_mae_pct: round3(k.blind_ahead.mae()),
+                    },
+                    all: Stats::from(&k.all),
+                },
+            );
+        }
+        let baseline = |all: &ErrorStats, ahead: &ErrorStats| BaselineScore {
+            all: Stats::from(all),
+            ahead: Stats::from(ahead),
+        };
+        CostmapScore {
+            prediction: "costmap",
+            all: Stats::from(&a.all),
+            ahead: super::report::AheadScore {
+                stats: Stats::from(&a.ahead),
+                coverage_pct: round3(percent(a.ahead.n(), a.seen_ahead)),
+                seen_cells: a.seen_ahead,
+                known_cells_per_costmap: round3(per_map(a.ahead.n())),
+                seen_cells_per_costmap: round3(per_map(a.seen_ahead)),
+                known_cells_never_seen: a.known_ahead_never_seen,
+            },
+            baselines: Baselines {
+                terrain_blind: baseline(&a.blind_all, &a.blind_ahead),
+                constant_0: baseline(&a.zero_all, &a.zero_ahead),
+            },
+            mae_ratio_to_terrain_blind_ahead: ratio(a.ahead.mae(), a.blind_ahead.mae())
+                .map(|r| (r * 1e4).round() / 1e4),
+            per_class,
+            costmaps: a.costmaps,
+            images: a.images,
+            cells_skipped: a.cells,
+            wedge: self.wedge,
+            view_max_range_m: self.view.max_range_m,
+            cell_m: self.cell_m,
+        }
+    }
+}

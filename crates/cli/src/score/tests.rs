@@ -1,0 +1,256 @@
+//! Scorer tests on a synthetic world: truth grid, curves and pose track made by hand, costmaps
+//! with known errors.
+
+use std::f64::consts::PI;
+
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use slipmap_geometry::camera::PinholeCamera;
+
+use super::grid::GridFrame;
+use super::*;
+
+const S: i64 = 1_000_000_000;
+
+/// Gravel (class 0): slip = slope + 10 over -10..10 deg; sand (class 1): 2 slope + 30.
+fn curves() -> TruthCurves {
+    TruthCurves::new(vec![
+        Curve::new("gravel", 0, vec![-10.0, 10.0], vec![0.0, 20.0]).unwrap(),
+        Curve::new("sand", 1, vec![-10.0, 10.0], vec![10.0, 50.0]).unwrap(),
+    ])
+    .unwrap()
+}
+
+/// A truth grid over `frame` from a world: class = sand where x > 4, gradient (gx, gy) in odom.
+fn grid(frame: GridFrame, gx: f64, gy: f64) -> TruthGrid {
+    let n = frame.n_cells();
+    let (mut class, mut dzdx, mut dzdy) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+    // The gradient along the grid's own axes: rotate by -yaw.
+    let (s, c) = frame.yaw_rad.sin_cos();
+    for r in 0..frame.rows {
+        for col in 0..frame.cols {
+            let (x, _) = frame.centre_of(r, col);
+            let i = frame.data_index(r, col);
+            class[i] = if x > 4.0 { 1.0 } else { 0.0 };
+            dzdx[i] = (c * gx + s * gy) as f32;
+            dzdy[i] = (-s * gx + c * gy) as f32;
+        }
+    }
+    TruthGrid::new(frame, 0.0, class, vec![0.0; n], dzdx, dzdy).unwrap()
+}
+
+fn pose(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(x, y, 0.0),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+    )
+}
+
+/// A level camera 0.1 m up looking along base x with a wide field of view (|dy| < 2 dx), so it
+/// sees every cell of the ahead wedge.
+fn view() -> CameraView {
+    let rot = Rotation3::from_basis_unchecked(&[
+        Vector3::new(0.0, -1.0, 0.0),
+        Vector3::new(0.0, 0.0, -1.0),
+        Vector3::new(1.0, 0.0, 0.0),
+    ]);
+    CameraView {
+        camera: PinholeCamera::new(25.0, 25.0, 50.0, 50.0, 100, 100).unwrap(),
+        base_from_optical: Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 0.1),
+            UnitQuaternion::from_rotation_matrix(&rot),
+        ),
+        max_range_m: VIEW_MAX_RANGE_M,
+    }
+}
+
+/// A 40 x 40 costmap of 0.4 m cells over [-8, 8]^2 with the given known cells (ix, iy, slip).
+fn costmap(stamp_ns: i64, known: &[(i32, i32, f64)]) -> CostmapFrame {
+    let mut slip_pct = vec![None; 1600];
+    for &(ix, iy, v) in known {
+        slip_pct[((iy + 20) * 40 + ix + 20) as usize] = Some(v);
+    }
+    CostmapFrame {
+        stamp_ns,
+        origin_x_m: -8.0,
+        origin_y_m: -8.0,
+        yaw_rad: 0.0,
+        cell_m: 0.4,
+        width: 40,
+        height: 40,
+        slip_pct,
+    }
+}
+
+fn near(a: Option<f64>, b: f64) -> bool {
+    a.is_some_and(|a| (a - b).abs() < 1e-9)
+}
+
+/// `a` equals `b` at the report's 3 decimals.
+fn near3(a: Option<f64>, b: f64) -> bool {
+    near(a, (b * 1e3).round() / 1e3)
+}
+
+#[test]
+fn hand_made_costmaps_give_the_expected_errors_and_coverage() {
+    // Flat truth grid over x in [-6, 10], y in [-6, 6]: gravel true slip 10, sand 30,
+    // terrain-blind 20 everywhere.
+    let frame = GridFrame::new(2.0, 0.0, 0.0, 0.4, 40, 30).unwrap();
+    let poses = PoseTrack::new(
+        vec![
+            (S, pose(0.0, 0.0, 0.0)),
+            (2 * S, pose(0.0, 0.0, PI)),
+            (3 * S, pose(0.0, 0.0, PI)),
+        ],
+        MAX_POSE_GAP_NS,
+    )
+    .unwrap();
+    let truth = Truth {
+        grid: grid(frame, 0.0, 0.0),
+        curves: curves(),
+        poses,
+    };
+    // Images at 1 s (facing +x) and 3 s (facing -x).
+    let mut s = Scorer::new(truth, view(), vec![3 * S, S], 0.4, Wedge::default());
+    // 1 s: A (2.2, 0.2) gravel ahead +4; B (5.0, 0.2) sand ahead -2; C (-1.8, 0.2) gravel
+    // behind +10; D NaN; E (-7.0, 0.2) outside the truth grid.
+    s.add_costmap(&costmap(
+        S,
+        &[
+            (5, 0, 14.0),
+            (12, 0, 28.0),
+            (-5, 0, 20.0),
+            (0, 5, f64::NAN),
+            (-18, 0, 50.0),
+        ],
+    ));
+    // 2 s, turned around, no image since 1 s: C is ahead but has never been seen; -6.
+    s.add_costmap(&costmap(2 * S, &[(-5, 0, 4.0)]));
+    // 3 s: the image of the same stamp sees behind; C exact.
+    s.add_costmap(&costmap(3 * S, &[(-5, 0, 10.0)]));
+    // Skipped: outside the pose range, then out of order, then another cell size.
+    s.add_costmap(&costmap(10 * S, &[(5, 0, 14.0)]));
+    s.add_costmap(&costmap(3 * S, &[(5, 0, 14.0)]));
+    let mut coarse = costmap(11 * S, &[]);
+    coarse.cell_m = 0.5;
+    s.add_costmap(&coarse);
+    let r = s.finish();
+
+    // All known cells: +4, -2, +10, -6, 0.
+    assert_eq!(r.all.cells, 5);
+    assert!(near(r.all.mae_pct, 4.4) && near(r.all.bias_pct, 1.2));
+    assert!(near3(r.all.rmse_pct, 31.2f64.sqrt()));
+    // Ahead: A +4, B -2 (1 s), C -6 (2 s), C 0 (3 s).
+    let a = &r.ahead;
+    assert_eq!(a.stats.cells, 4);
+    assert!(near(a.stats.mae_pct, 3.0) && near(a.stats.bias_pct, -1.0));
+    assert!(near3(a.stats.rmse_pct, 14f64.sqrt()));
+    assert_eq!(a.known_cells_never_seen, 1);
+    // Seen ahead: the whole wedge at 1 s and at 3 s, nothing at 2 s.
+    let wedge = Wedge::default();
+    let front = wedge.cells((0.0, 0.0), 0.0, 0.4);
+    let back = wedge.cells((0.0, 0.0), PI, 0.4);
+    assert_eq!(front.len(), back.len());
+    let n = front.len() as u64;
+    assert_eq!(a.seen_cells, 2 * n);
+    assert!(near3(a.coverage_pct, 400.0 / (2 * n) as f64));
+    assert!(near(a.known_cells_per_costmap, 1.333));
+    assert!(near3(a.seen_cells_per_costmap, 2.0 * n as f64 / 3.0));
+    // Baselines ahead: terrain-blind +10, -10, +10, +10; constant 0: -10, -30, -10, -10.
+    let b = &r.baselines;
+    assert!(near(b.terrain_blind.ahead.mae_pct, 10.0) && near(b.terrain_blind.ahead.bias_pct, 5.0));
+    assert!(near(b.constant_0.ahead.mae_pct, 15.0) && near(b.constant_0.ahead.bias_pct, -15.0));
+    assert!(near(b.terrain_blind.all.mae_pct, 10.0) && near(b.terrain_blind.all.bias_pct, 6.0));
+    assert!(near(b.constant_0.all.mae_pct, 14.0));
+    assert!(near(r.mae_ratio_to_terrain_blind_ahead, 0.3));
+    // Per class: gravel A +4, C -6, C 0; sand B -2.
+    let g = &r.per_class["gravel"];
+    assert_eq!((g.class_id, g.ahead.stats.cells), (0, 3));
+    assert!(near(g.ahead.stats.mae_pct, 3.333) && near(g.ahead.stats.bias_pct, -0.667));
+    assert!(near(g.ahead.terrain_blind_mae_pct, 10.0));
+    let sd = &r.per_class["sand"];
+    assert_eq!((sd.class_id, sd.ahead.stats.cells), (1, 1));
+    assert!(near(sd.ahead.stats.mae_pct, 2.0) && near(sd.ahead.stats.bias_pct, -2.0));
+    let sand_front = front.iter().filter(|(_, c)| c.0 > 4.0).count() as u64;
+    assert!(sand_front > 0);
+    assert_eq!(sd.ahead.seen_cells, sand_front);
+    assert_eq!(g.ahead.seen_cells, 2 * n - sand_front);
+    assert!(near3(sd.ahead.coverage_pct, 100.0 / sand_front as f64));
+    // Counts.
+    assert_eq!(r.costmaps.read, 6);
+    assert_eq!(r.costmaps.scored, 3);
+    assert_eq!(r.costmaps.skipped_outside_pose_range, 1);
+    assert_eq!(r.costmaps.skipped_out_of_order, 1);
+    assert_eq!(r.costmaps.skipped_bad_geometry, 1);
+    assert_eq!(r.cells_skipped.nan_prediction, 1);
+    assert_eq!(r.cells_skipped.outside_truth_grid, 1);
+    assert_eq!((r.images.read, r.images.used), (2, 2));
+    // The JSON keys the report promises.
+    let j = r.to_json();
+    for k in ["mae_pct", "bias_pct", "rmse_pct", "cells"] {
+        assert!(j[k].is_number(), "{k}");
+        assert!(j["ahead"][k].is_number(), "ahead.{k}");
+    }
+    assert!(j["ahead"]["coverage_pct"].is_number());
+    for b in ["terrain_blind", "constant_0"] {
+        assert!(j["baselines"][b]["mae_pct"].is_number());
+        assert!(j["baselines"][b]["ahead"]["mae_pct"].is_number());
+    }
+    assert!(j["per_class"]["sand"]["ahead"]["mae_pct"].is_number());
+    assert!(r.table().contains("terrain-blind"));
+}
+
+#[test]
+fn rotated_offset_truth_grid_gives_the_slope_along_the_true_heading() {
+    // Truth on a 0.2 m grid turned 30 deg and offset; the world has gradient (0.1, 0.05).
+    let frame = GridFrame::new(1.3, -0.7, 30f64.to_radians(), 0.2, 120, 120).unwrap();
+    let (gx, gy) = (0.1, 0.05);
+    let heading = 0.5f64;
+    let poses = PoseTrack::new(vec![(S, pose(0.0, 0.0, heading))], MAX_POSE_GAP_NS).unwrap();
+    let truth = Truth {
+        grid: grid(frame, gx, gy),
+        curves: curves(),
+        poses,
+    };
+    let slope = (gx * heading.cos() + gy * heading.sin())
+        .atan()
+        .to_degrees();
+    let (t_gravel, t_sand) = (slope + 10.0, 2.0 * slope + 30.0);
+    let mut s = Scorer::new(truth, view(), vec![S], 0.4, Wedge::default());
+    // Gravel at (2.2, 1.4) predicted +3 too high; sand at (5.8, 3.0) 1 too low; far from the
+    // class edge x = 4 and inside the rotated grid.
+    s.add_costmap(&costmap(
+        S,
+        &[(5, 3, t_gravel + 3.0), (14, 7, t_sand - 1.0)],
+    ));
+    let r = s.finish();
+    assert_eq!(r.all.cells, 2, "{:?}", r.cells_skipped);
+    assert!(near(r.all.bias_pct, 1.0), "{:?}", r.all);
+    assert!(near(r.all.mae_pct, 2.0));
+    assert!(near(r.per_class["gravel"].all.bias_pct, 3.0));
+    assert!(near(r.per_class["sand"].all.bias_pct, -1.0));
+    // The terrain-blind baseline at that slope: (t_gravel + t_sand) / 2.
+    let blind = 0.5 * (t_gravel + t_sand);
+    let want = 0.5 * ((blind - t_gravel).abs() + (blind - t_sand).abs());
+    assert!(near3(r.baselines.terrain_blind.all.mae_pct, want));
+    // Ahead of heading 0.5 rad (28.6 deg): the gravel cell (2.6 m, bearing 32.5 deg); the sand
+    // cell is 6.5 m away.
+    assert_eq!(r.ahead.stats.cells, 1);
+}
+
+#[test]
+fn no_costmaps_and_no_cells_give_nulls() {
+    let frame = GridFrame::new(0.0, 0.0, 0.0, 0.4, 10, 10).unwrap();
+    let poses = PoseTrack::new(vec![(S, pose(0.0, 0.0, 0.0))], MAX_POSE_GAP_NS).unwrap();
+    let truth = Truth {
+        grid: grid(frame, 0.0, 0.0),
+        curves: curves(),
+        poses,
+    };
+    let mut s = Scorer::new(truth, view(), vec![], 0.4, Wedge::default());
+    s.add_costmap(&costmap(S, &[]));
+    let j = s.finish().to_json();
+    assert!(j["mae_pct"].is_null() && j["ahead"]["mae_pct"].is_null());
+    assert!(j["ahead"]["coverage_pct"].is_null());
+    assert!(j["baselines"]["terrain_blind"]["ahead"]["mae_pct"].is_null());
+    assert_eq!(j["costmaps"]["scored"], 1);
+}

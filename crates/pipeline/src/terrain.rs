@@ -1,0 +1,608 @@
+//! Terrain geometry of a stereo frame: the gravity-levelled pose of base_link (with the
+//! tilt-integrated height), disparity (internal SGM or a DisparityImage), stereo points
+//! reprojected into the levelled odom frame, binned into the cell window, and the robust plane
+//! of each cell over the cell and its 8 neighbours.
+
+use std::collections::BTreeSet;
+
+use nalgebra::{Isometry3, Point2, Point3, UnitQuaternion, Vector2, Vector3};
+use slipmap_geometry::grid::{CellGrid, CellIdx, CellMap};
+use slipmap_geometry::slope::{
+    fit_plane_robust, heading_rad, level_from_body, CellPoints, PlaneFitParams,
+};
+use slipmap_geometry::stereo::{DisparityMap, SgmMatcher, SgmParams};
+use slipmap_geometry::StereoRig;
+
+use crate::error::{PipelineError, Result};
+use crate::frames::SyncedFrame;
+use crate::input::DropReason;
+use crate::params::Params;
+use crate::state::{CellInfo, FramePose};
+
+/// Largest number of stereo points kept per cell (ring buffer).
+const MAX_POINTS_PER_CELL: usize = 120;
+/// Longest horizontal step (m) between frames integrated on the tilt plane (`height_from_tilt`).
+const MAX_TILT_STEP_M: f64 = 1.0;
+/// Pixel stride of the reprojection (every n-th row and column, full-resolution pixels).
+const POINT_STRIDE_PX: usize = 2;
+/// Smallest disparity reprojected (full-resolution px).
+const MIN_DISPARITY_PX: f64 = 0.5;
+/// A cell's plane is refit at most every this many frames once known.
+const PLANE_REFIT_FRAMES: u64 = 3;
+/// Automatic search range (`max_disparity_px: 0`): the disparity of the nearest flat ground the
+/// camera sees times this (ground rising ahead of the robot, roughness, body pitch on a bump).
+const AUTO_DISPARITY_MARGIN: f64 = 1.25;
+/// The automatic range is rounded up to a multiple of this many disparities (matched scale).
+const AUTO_DISPARITY_STEP: usize = 16;
+/// Full-resolution search range (px) when the camera sees no ground plane (odd tf).
+const FALLBACK_DISPARITY_PX: f64 = 64.0;
+/// Most disparities the matcher searches (matched scale).
+const MAX_MATCH_DISPARITIES: usize = 256;
+/// Matching cost (matched pixels x disparities) up to which automatic downsampling keeps the
+/// finest factor; above it the factor is doubled (up to 4). A 320x240 pair with 64 disparities.
+const MATCH_COST_BUDGET: usize = 320 * 240 * 64;
+
+/// How the internal matcher runs on one rig: the downsampling factor and the disparity range.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct StereoPlan {
+    /// Images are box-averaged this many times smaller before matching.
+    pub factor: u32,
+    /// Disparities searched at the matched scale: `[0, num_disparities)`.
+    pub num_disparities: usize,
+}
+
+impl StereoPlan {
+    /// The plan for `rig` (full-resolution intrinsics) mounted at `base_from_optical`.
+    ///
+    /// The full-resolution range is `max_disparity_px`, or with 0 (auto) the disparity of the
+    /// nearest ground the camera sees (the plane z = 0 of base_link, at an image corner) times
+    /// [`AUTO_DISPARITY_MARGIN`], rounded up to [`AUTO_DISPARITY_STEP`] at the matched scale.
+    /// The factor is `stereo_downsample`, or with 0 (auto) the width rule of
+    /// [`Params::stereo_factor`], doubled (up to 4) while the matching cost is over
+    /// [`MATCH_COST_BUDGET`].
+    pub fn new(params: &Params, rig: &StereoRig, base_from_optical: &Isometry3<f64>) -> Self {
+        let (w, h) = (rig.left.width_px, rig.left.height_px);
+        let auto_range = params.max_disparity_px == 0;
+        let full_px = if auto_range {
+            rig.max_plane_disparity_px(base_from_optical)
+                .map_or(FALLBACK_DISPARITY_PX, |d| d * AUTO_DISPARITY_MARGIN)
+        } else {
+            params.max_disparity_px as f64
+        };
+        let range_at = |f: u32| -> usize {
+            // One more than the range so that the top disparity (dropped) is beyond it.
+            let n = (full_px / f64::from(f)).ceil().max(1.0) as usize + 1;
+            let n = if auto_range {
+                n.div_ceil(AUTO_DISPARITY_STEP) * AUTO_DISPARITY_STEP
+            } else {
+                n
+            };
+            n.min(MAX_MATCH_DISPARITIES)
+        };
+        let cost = |f: u32| (w / f) as usize * (h / f) as usize * range_at(f);
+        let mut factor = params.stereo_factor(w);
+        if params.stereo_downsample == 0 {
+            while factor < 4 && cost(factor) > MATCH_COST_BUDGET {
+                factor *= 2;
+            }
+            factor = factor.min(4);
+        }
+        Self {
+            factor,
+            num_disparities: range_at(factor),
+        }
+    }
+
+    /// Largest disparity (full-resolution px) the plan can measure: pixels whose flat-ground
+    /// disparity is above it (times [`AUTO_DISPARITY_MARGIN`]) lie nearer than the search range
+    /// reaches, and their matches are dropped.
+    fn reach_px(&self) -> f64 {
+        (self.num_disparities as f64 - 1.0) * f64::from(self.factor)
+    }
+}
+
+/// State of the tilt-integrated base_link height (`height_from_tilt`).
+#[derive(Debug, Clone, Copy)]
+struct TiltHeight {
+    /// Odometry position on the odom plane at the previous frame (m).
+    xy: Vector2<f64>,
+    /// Odometry height at the previous frame (m).
+    odom_z_m: f64,
+    /// Ground normal (levelled odom) at the previous frame.
+    normal: Vector3<f64>,
+    /// Integrated height (m).
+    z_m: f64,
+}
+
+impl TiltHeight {
+    /// Height of base_link (m) after a move to `odom_t`: the horizontal displacement since the
+    /// previous frame integrated on the ground plane under the robot (its normal from the IMU
+    /// tilt, `odom_from_body` levelled, averaged over both ends of the step). Steps longer than
+    /// [`MAX_TILT_STEP_M`] (a relocalisation) or on a near-vertical plane take the odometry's own
+    /// height change; the first call starts at the odometry's height.
+    fn step(
+        state: &mut Option<Self>,
+        odom_t: &Vector3<f64>,
+        odom_from_body: &UnitQuaternion<f64>,
+    ) -> f64 {
+        let normal = odom_from_body * Vector3::z();
+        let xy = Vector2::new(odom_t.x, odom_t.y);
+        let Some(h) = state.as_mut() else {
+            *state = Some(Self {
+                xy,
+                odom_z_m: odom_t.z,
+                normal,
+                z_m: odom_t.z,
+            });
+            return odom_t.z;
+        };
+        let d = xy - h.xy;
+        let n = 0.5 * (normal + h.normal);
+        let tilt_dz = -(n.x * d.x + n.y * d.y) / n.z;
+        h.z_m += if d.norm() > MAX_TILT_STEP_M || n.z < 0.5 || !tilt_dz.is_finite() {
+            odom_t.z - h.odom_z_m
+        } else {
+            tilt_dz
+        };
+        h.xy = xy;
+        h.odom_z_m = odom_t.z;
+        h.normal = normal;
+        h.z_m
+    }
+}
+
+/// The stereo point store, the matcher and the tilt-integrated height.
+pub(crate) struct Terrain {
+    /// Levelled ground points per cell, kept one cell beyond the window.
+    pub points: CellPoints,
+    /// The internal matcher and the plan it was built for.
+    matcher: Option<(StereoPlan, SgmMatcher)>,
+    tilt_height: Option<TiltHeight>,
+}
+
+impl Terrain {
+    /// An empty point store for `grid` and the window of `params`.
+    pub fn new(grid: CellGrid, params: &Params) -> Result<Self> {
+        let grid_err = |e: slipmap_geometry::GeometryError| PipelineError::Param {
+            field: "cell_m",
+            value: e.to_string(),
+            rule: "valid grid parameters",
+        };
+        // Points are kept one cell beyond the window so that border cells have neighbours.
+        let pmap = CellMap::new(grid, params.window_m + 2.0 * params.cell_m).map_err(grid_err)?;
+        let points = CellPoints::new(pmap, MAX_POINTS_PER_CELL).map_err(grid_err)?;
+        Ok(Self {
+            points,
+            matcher: None,
+            tilt_height: None,
+        })
+    }
+
+    /// Forgets the points and the integrated height (a map reset); the matcher is kept.
+    pub fn clear(&mut self) {
+        self.points.map.clear();
+        self.tilt_height = None;
+    }
+
+    /// base_link in the gravity-levelled odom frame: VO's heading and position, the body's
+    /// roll and pitch from `attitude`, and (with `height_from_tilt`) the tilt-integrated height.
+    pub fn level_base(
+        &mut self,
+        odom_from_base: &Isometry3<f64>,
+        attitude: &UnitQuaternion<f64>,
+        height_from_tilt: bool,
+    ) -> Isometry3<f64> {
+        let yaw = heading_rad(&odom_from_base.rotation);
+        let odom_from_body_levelled =
+            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw) * level_from_body(attitude);
+        let mut t = odom_from_base.translation;
+        if height_from_tilt {
+            t.vector.z =
+                TiltHeight::step(&mut self.tilt_height, &t.vector, &odom_from_body_levelled);
+        }
+        Isometry3::from_parts(t, odom_from_body_levelled)
+    }
+
+    /// The frame's stereo points in the levelled odom frame within `max_range_m` (horizontal)
+    /// of base_link: from its disparity image (rescaled to our focal length) or from the
+    /// internal matcher on the pair shrunk `stereo_factor` times, every [`POINT_STRIDE_PX`]-th
+    /// full-resolution pixel.
+    pub fn points_in_odom(
+        &mut self,
+        frame: &SyncedFrame,
+        pose: &FramePose,
+        baseline_m: f64,
+        params: &Params,
+    ) -> std::result::Result<Vec<Point3<f64>>, DropReason> {
+        let camera = &pose.camera;
+        let (w, h) = frame.left.picture.size_px();
+        // Disparity, on a grid `ds` times coarser than the image (1 = full resolution).
+        let (disparity, b_m, ds) = match &frame.disparity {
+            Some(d) => {
+                if d.width_px != w || d.height_px != h {
+                    return Err(DropReason::BadImageSize);
+                }
+                // Disparity in pixels of a camera with focal d.focal_px; rescale to ours.
+                let b = if camera.fx_px > 0.0 {
+                    d.focal_px * d.baseline_m / camera.fx_px
+                } else {
+                    0.0
+                };
+                let map = DisparityMap::from_vec(w as usize, h as usize, d.disparity_px.to_vec())
+                    .map_err(|_| DropReason::BadImageSize)?;
+                (map, b, 1)
+            }
+            None => {
+                let right = frame.right.as_ref().ok_or(DropReason::UnpairedImage)?;
+                if right.picture.size_px() != (w, h) {
+                    return Err(DropReason::BadImageSize);
+                }
+                if !(baseline_m.is_finite() && baseline_m > 0.0) {
+                    return Err(DropReason::BadCameraInfo);
+                }
+                let rig = StereoRig::new(*camera, baseline_m, 0.0)
+                    .map_err(|_| DropReason::BadCameraInfo)?;
+                let plan = StereoPlan::new(params, &rig, &pose.base_from_optical);
+                let ds = plan.factor;
+                let lg = frame.left.picture.to_gray_downsampled(ds);
+                let rg = right.picture.to_gray_downsampled(ds);
+                let mut map = self.stereo(&lg, &rg, plan)?;
+                drop_out_of_reach(&mut map, &rig, &pose.base_from_optical, &plan);
+                (map, baseline_m, ds as usize)
+            }
+        };
+        let rig = StereoRig::new(*camera, b_m, 0.0).map_err(|_| DropReason::BadCameraInfo)?;
+        Ok(points_in_odom(
+            &rig,
+            &disparity,
+            ds,
+            pose,
+            params.max_range_m,
+        ))
+    }
+
+    /// Matches a pair already shrunk `plan.factor` times; the matcher is rebuilt when the plan
+    /// changes.
+    fn stereo(
+        &mut self,
+        left: &image::GrayImage,
+        right: &image::GrayImage,
+        plan: StereoPlan,
+    ) -> std::result::Result<DisparityMap, DropReason> {
+        if self.matcher.as_ref().is_none_or(|(p, _)| *p != plan) {
+            let p = SgmParams::default().num_disparities(plan.num_disparities);
+            let m = SgmMatcher::new(p).map_err(|_| DropReason::StereoFailed)?;
+            self.matcher = Some((plan, m));
+        }
+        let (_, m) = self.matcher.as_mut().ok_or(DropReason::StereoFailed)?;
+        m.compute(left, right).map_err(|_| DropReason::StereoFailed)
+    }
+
+    /// Moves the point store and the cell window with the robot, adds the frame's points and
+    /// refits the planes of the cells that got points (cells are created here). Each cell with
+    /// a plane is refit at most every [`PLANE_REFIT_FRAMES`] frames (staggered by index, phase
+    /// from `n_frames`): bounded cost per frame.
+    pub fn add_points(
+        &mut self,
+        points_in_odom: &[Point3<f64>],
+        robot_xy: &Point2<f64>,
+        cells: &mut CellMap<CellInfo>,
+        n_frames: u64,
+        params: &Params,
+    ) {
+        self.points.recentre(robot_xy);
+        let _ = cells.recentre(robot_xy);
+        self.points.add(points_in_odom);
+        let grid = *cells.grid();
+        let mut dirty = BTreeSet::new();
+        for p in points_in_odom {
+            if let Some(c) = grid.cell_of_point(p) {
+                dirty.insert(c);
+            }
+        }
+        let phase = n_frames % PLANE_REFIT_FRAMES;
+        let refit: Vec<CellIdx> = dirty
+            .into_iter()
+            .filter(|c| {
+                let has = cells.get(*c).is_some_and(|i| i.plane.is_some());
+                !has || (i64::from(c.ix) + i64::from(c.iy)).rem_euclid(PLANE_REFIT_FRAMES as i64)
+                    as u64
+                    == phase
+            })
+            .collect();
+        let plane_params = PlaneFitParams {
+            min_points: params.min_cell_points as usize,
+            iterations: 5,
+            ..PlaneFitParams::default()
+        };
+        let target = params.patch_best_range_m;
+        for c in refit {
+            if !cells.in_window(c) {
+                continue;
+            }
+            let own = self.points.map.get(c).map(|v| v.len()).unwrap_or(0);
+            if own == 0 {
+                continue;
+            }
+            let nb = self.points.neighbourhood(c);
+            let fit = fit_plane_robust(&nb, &plane_params).ok().filter(|f| {
+                f.rms_residual_m <= plane_params.max_rms_m
+                    && (f.n_inliers as f64) >= plane_params.min_inlier_frac * f.n_points as f64
+            });
+            if let Some(info) = cells.get_or_insert_with(c, || CellInfo::new(target)) {
+                if fit.is_some() {
+                    info.plane = fit;
+                }
+            }
+        }
+    }
+}
+
+/// Invalidates the matches the plan cannot trust: disparities at the top of the search range
+/// (the winner was clipped there), and every pixel whose flat-ground disparity (times
+/// [`AUTO_DISPARITY_MARGIN`]) is beyond the plan's reach, where the true match lies outside
+/// the searched range and whatever won is wrong (this only bites with a fixed
+/// `max_disparity_px` or a range capped at [`MAX_MATCH_DISPARITIES`]).
+fn drop_out_of_reach(
+    map: &mut DisparityMap,
+    rig: &StereoRig,
+    base_from_optical: &Isometry3<f64>,
+    plan: &StereoPlan,
+) {
+    let top = plan.num_disparities as f32 - 1.0;
+    let reach = plan.reach_px();
+    let f = f64::from(plan.factor);
+    let half = (f - 1.0) / 2.0;
+    let (w, h) = (map.width(), map.height());
+    let u_last = ((w.max(1) - 1) as f64) * f + half;
+    let data = map.as_mut_slice();
+    for v in 0..h {
+        let v_px = v as f64 * f + half;
+        // Affine in the pixel: the row's largest flat-ground disparity is at one of its ends.
+        let near = [0.0, u_last]
+            .iter()
+            .filter_map(|u| rig.plane_disparity_px(base_from_optical, *u, v_px))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let row = &mut data[v * w..(v + 1) * w];
+        // SLOPE_DIAG temporary knobs
+        let diag_bottom: usize = std::env::var("SLOPE_DIAG_BOTTOM").ok().and_then(|x| x.parse().ok()).unwrap_or(0);
+        let diag_left: f64 = std::env::var("SLOPE_DIAG_LEFT").ok().and_then(|x| x.parse().ok()).unwrap_or(0.0);
+        if diag_left > 0.0 {
+            let band = ((near.max(0.0) * diag_left / f).ceil() as usize).min(w);
+            row[..band].fill(f32::NAN);
+        }
+        if v + diag_bottom >= h {
+            row.fill(f32::NAN);
+        }
+        if near * AUTO_DISPARITY_MARGIN > reach {
+            row.fill(f32::NAN);
+        } else {
+            for d in row.iter_mut().filter(|d| **d >= top) {
+                *d = f32::NAN;
+            }
+        }
+    }
+}
+
+/// Reprojects a disparity map matched `ds` times coarser than the image (every
+/// [`POINT_STRIDE_PX`]-th full-resolution pixel) into the levelled odom frame, keeping points
+/// within `max_range_m` (horizontal) of base_link.
+fn points_in_odom(
+    rig: &StereoRig,
+    disparity: &DisparityMap,
+    ds: usize,
+    pose: &FramePose,
+    max_range_m: f64,
+) -> Vec<Point3<f64>> {
+    let step = (POINT_STRIDE_PX / ds).max(1);
+    let in_optical = rig.reproject_downsampled_map(disparity, ds, step, MIN_DISPARITY_PX);
+    let odom_from_optical = pose.odom_from_optical();
+    let robot = pose.odom_from_base.translation.vector;
+    let max_r2 = max_range_m * max_range_m;
+    in_optical
+        .into_iter()
+        .map(|p| odom_from_optical.transform_point(&p))
+        .filter(|q| {
+            let (dx, dy) = (q.x - robot.x, q.y - robot.y);
+            dx * dx + dy * dy <= max_r2
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Body attitude on a ramp rising `slope_deg` along heading `yaw_rad` (nose up).
+    fn on_ramp(slope_deg: f64, yaw_rad: f64) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_rad)
+            * UnitQuaternion::from_euler_angles(0.0, -slope_deg.to_radians(), 0.0)
+    }
+
+    #[test]
+    fn tilt_height_follows_the_ramp_and_ignores_odometry_z_drift() {
+        // 10 m up a 10 deg ramp heading +y, 0.07 m steps; the odometry's z drifts by 5 cm/m.
+        let (slope, yaw) = (10.0f64, std::f64::consts::FRAC_PI_2);
+        let q = on_ramp(slope, yaw);
+        let mut st = None;
+        let mut z = 0.0;
+        for k in 0..=143 {
+            let s = 0.07 * k as f64;
+            let true_z = 0.3 + s * slope.to_radians().tan();
+            let odom = Vector3::new(2.0, 1.0 + s, true_z + 0.05 * s);
+            z = TiltHeight::step(&mut st, &odom, &q);
+            assert!((z - true_z).abs() < 1e-9, "step {k}: {z} vs {true_z}");
+        }
+        assert!((z - (0.3 + 10.01 * slope.to_radians().tan())).abs() < 1e-9);
+        // Backwards down the same ramp (heading unchanged) goes down again.
+        let odom = Vector3::new(2.0, 1.0 + 10.01 - 0.5, 0.0);
+        let z2 = TiltHeight::step(&mut st, &odom, &q);
+        assert!((z - z2 - 0.5 * slope.to_radians().tan()).abs() < 1e-9);
+        // A jump over MAX_TILT_STEP_M takes the odometry's height change.
+        let far = Vector3::new(2.0, 20.0, 5.0);
+        let z3 = TiltHeight::step(&mut st, &far, &q);
+        assert!((z3 - (z2 + 5.0)).abs() < 1e-9, "{z3} vs {}", z2 + 5.0);
+    }
+
+    #[test]
+    fn tilt_height_is_flat_across_a_side_slope() {
+        // Driving along +x on a hillside that rises to the left (+y): no height change.
+        let q = UnitQuaternion::from_euler_angles(-8f64.to_radians(), 0.0, 0.0);
+        let mut st = None;
+        let mut z = 0.0;
+        for k in 0..50 {
+            z = TiltHeight::step(
+                &mut st,
+                &Vector3::new(0.1 * k as f64, 0.0, 0.02 * k as f64),
+                &q,
+            );
+        }
+        assert!(z.abs() < 1e-9, "{z}");
+    }
+
+    /// The reprojection loop `process_frame` had before it used
+    /// `StereoRig::reproject_downsampled_map`, kept verbatim as the reference.
+    #[allow(clippy::too_many_arguments)]
+    fn former_loop(
+        disp_px: &[f32],
+        w: u32,
+        h: u32,
+        ds: usize,
+        camera: &slipmap_geometry::PinholeCamera,
+        b_m: f64,
+        pose: &FramePose,
+        max_range_m: f64,
+    ) -> Vec<Point3<f64>> {
+        let odom_from_optical = pose.odom_from_level_base * pose.base_from_optical;
+        let robot = pose.odom_from_base.translation.vector;
+        let max_r2 = max_range_m * max_range_m;
+        let (dw, dh) = (w as usize / ds, h as usize / ds);
+        let fb = camera.fx_px * b_m;
+        let step = (POINT_STRIDE_PX / ds).max(1);
+        let half = (ds as f64 - 1.0) / 2.0;
+        let mut pts = Vec::with_capacity((dw / step + 1) * (dh / step + 1));
+        for vd in (0..dh).step_by(step) {
+            for ud in (0..dw).step_by(step) {
+                let d = f64::from(disp_px[vd * dw + ud]) * ds as f64;
+                if !(d.is_finite() && d > 0.5) {
+                    continue;
+                }
+                let (u, v) = ((ud * ds) as f64 + half, (vd * ds) as f64 + half);
+                let z = fb / d;
+                let p = Point3::new(
+                    (u - camera.cx_px) * z / camera.fx_px,
+                    (v - camera.cy_px) * z / camera.fy_px,
+                    z,
+                );
+                let q = odom_from_optical.transform_point(&p);
+                let (dx, dy) = (q.x - robot.x, q.y - robot.y);
+                if dx * dx + dy * dy <= max_r2 {
+                    pts.push(q);
+                }
+            }
+        }
+        pts
+    }
+
+    fn bits(pts: &[Point3<f64>]) -> Vec<[u64; 3]> {
+        pts.iter()
+            .map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
+            .collect()
+    }
+
+    /// Disparities (px) of a w x h map: mostly 2..40, with NaN, infinite, negative, zero and
+    /// sub-threshold values mixed in (a fixed LCG).
+    fn disparities(w: usize, h: usize, scale: f32) -> Vec<f32> {
+        let mut x = 12345u64;
+        (0..w * h)
+            .map(|_| {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let r = (x >> 33) as f32 / (1u64 << 31) as f32;
+                match (x >> 20) % 23 {
+                    0 => f32::NAN,
+                    1 => f32::INFINITY,
+                    2 => -r,
+                    3 => 0.0,
+                    4 => 0.4 * r / scale,
+                    _ => (2.0 + 38.0 * r) / scale,
+                }
+            })
+            .collect()
+    }
+
+    fn pose(camera: slipmap_geometry::PinholeCamera) -> FramePose {
+        let base_from_optical = slipmap_geometry::patch::base_from_optical_looking_forward(
+            Vector3::new(0.2, 0.05, 0.8),
+            0.3,
+        );
+        let odom_from_base = Isometry3::new(Vector3::new(3.0, -2.0, 0.4), Vector3::z() * 0.7);
+        let odom_from_level_base = Isometry3::new(
+            Vector3::new(3.0, -2.0, 0.35),
+            Vector3::new(0.02, -0.03, 0.7),
+        );
+        FramePose {
+            stamp_ns: 0,
+            camera,
+            base_from_optical,
+            odom_from_base,
+            odom_from_level_base,
+        }
+    }
+
+    #[test]
+    fn reprojection_matches_the_former_pipeline_loop_bit_for_bit() {
+        let (w, h) = (320u32, 240u32);
+        let camera =
+            slipmap_geometry::PinholeCamera::new(260.0, 261.0, 161.3, 118.7, w, h).unwrap();
+        let pose = pose(camera);
+        let b_m = 0.12;
+        let rig = StereoRig::new(camera, b_m, 0.0).unwrap();
+        for ds in [1usize, 2, 4] {
+            let (dw, dh) = (w as usize / ds, h as usize / ds);
+            let disp = disparities(dw, dh, ds as f32);
+            let want = former_loop(&disp, w, h, ds, &camera, b_m, &pose, 6.0);
+            let map = DisparityMap::from_vec(dw, dh, disp).unwrap();
+            let got = points_in_odom(&rig, &map, ds, &pose, 6.0);
+            assert!(want.len() > 500, "ds {ds}: only {} points", want.len());
+            assert_eq!(bits(&got), bits(&want), "ds {ds}");
+        }
+    }
+
+    #[test]
+    fn disparity_image_points_match_the_former_pipeline_loop() {
+        use crate::input::{DisparityFrame, ImageFrame, Picture};
+        use std::sync::Arc;
+        let (w, h) = (320u32, 240u32);
+        let camera =
+            slipmap_geometry::PinholeCamera::new(260.0, 261.0, 161.3, 118.7, w, h).unwrap();
+        let pose = pose(camera);
+        let disp = disparities(w as usize, h as usize, 1.0);
+        let frame = SyncedFrame {
+            stamp_ns: 0,
+            left: ImageFrame {
+                frame_id: "left_optical".into(),
+                picture: Arc::new(Picture::Gray(image::GrayImage::new(w, h))),
+            },
+            right: None,
+            disparity: Some(DisparityFrame {
+                frame_id: "left_optical".into(),
+                width_px: w,
+                height_px: h,
+                disparity_px: Arc::new(disp.clone()),
+                focal_px: 300.0,
+                baseline_m: 0.1,
+            }),
+        };
+        let params = Params::default();
+        let grid = CellGrid::new(params.cell_m).unwrap();
+        let mut terrain = Terrain::new(grid, &params).unwrap();
+        // The right camera info's baseline is unused with a disparity image.
+        let got = terrain.points_in_odom(&frame, &pose, 0.0, &params).unwrap();
+        let b_m = 300.0 * 0.1 / camera.fx_px;
+        let want = former_loop(&disp, w, h, 1, &camera, b_m, &pose, params.max_range_m);
+        assert!(want.len() > 500, "only {} points", want.len());
+        assert_eq!(bits(&got), bits(&want));
+    }
+}

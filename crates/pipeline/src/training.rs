@@ -1,0 +1,368 @@
+//! Training (DESIGN.md sections 4-5): when to re-train (sample count, stamp time), the job handed
+//! to the background [`Trainer`], taking its outcome (polled live; at the due stamp with
+//! `deterministic_training`), swapping the model in, and the model snapshots.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use slipmap_learn::{ClassCount, Scenario, SlipDataset, SlipEm, SlipModel};
+
+use crate::error::{PipelineError, Result};
+use crate::output::Output;
+use crate::params::Params;
+use crate::persist;
+use crate::sample::Sample;
+use crate::state::Drops;
+use crate::trainer::{JobFn, JobInfo, TrainOutcome, Trainer};
+
+/// A pending deterministic model swap.
+#[derive(Debug, Clone, Copy)]
+struct PendingSwap {
+    due_stamp_ns: i64,
+}
+
+/// The model in use, the trainer and the training bookkeeping.
+pub(crate) struct Training {
+    /// The model used for prediction, if any.
+    pub model: Option<Arc<SlipModel>>,
+    /// Version of `model` (0 = none).
+    pub model_version: u32,
+    /// Samples the latest trigger trained on (new samples are counted from it).
+    model_n_samples: usize,
+    trainer: Trainer<SlipModel>,
+    pending: Option<PendingSwap>,
+    last_trigger_stamp_ns: Option<i64>,
+    /// Training is paused (`~/pause_training`).
+    pub paused: bool,
+    /// Completed trainings (this run).
+    pub n_trainings: u32,
+    /// Wall time of the last training (s; 0 in deterministic mode).
+    pub last_training_s: f64,
+    /// Stamp at which the current model was swapped in (ns).
+    pub last_training_stamp_ns: i64,
+}
+
+impl Training {
+    /// No model yet; the trainer's pool gets `trainer_threads` threads.
+    pub fn new(params: &Params) -> Result<Self> {
+        Ok(Self {
+            model: None,
+            model_version: 0,
+            model_n_samples: 0,
+            trainer: Trainer::new(params.trainer_threads as usize)?,
+            pending: None,
+            last_trigger_stamp_ns: None,
+            paused: false,
+            n_trainings: 0,
+            last_training_s: 0.0,
+            last_training_stamp_ns: 0,
+        })
+    }
+
+    /// A training job is running.
+    pub fn active(&self) -> bool {
+        self.trainer.in_flight().is_some()
+    }
+
+    /// A training job is running or a deterministic swap is pending.
+    pub fn busy(&self) -> bool {
+        self.pending.is_some() || self.active()
+    }
+
+    /// Waits for a running job and discards it (`~/reset`).
+    pub fn abandon(&mut self) -> Result<()> {
+        if self.active() {
+            let _ = self.trainer.wait()?;
+        }
+        self.pending = None;
+        Ok(())
+    }
+
+    /// Forgets the model and the trigger bookkeeping (`~/reset`).
+    pub fn forget_model(&mut self) {
+        self.model = None;
+        self.model_version = 0;
+        self.model_n_samples = 0;
+        self.last_trigger_stamp_ns = None;
+    }
+
+    /// Writes the current model as a snapshot; returns its path.
+    pub fn save(&self, data_dir: &Path) -> Result<PathBuf> {
+        let model = self.model.as_ref().ok_or_else(|| PipelineError::Training {
+            reason: "no model trained yet".into(),
+        })?;
+        let text = snapshot_json(model, self.model_version, self.model_n_samples)?;
+        persist::write_model_snapshot(data_dir, self.model_version, &text)
+    }
+
+    /// Loads the newest snapshot of `data_dir` (trained on at most `n_samples_known` of the
+    /// samples); returns its version.
+    pub fn load(&mut self, data_dir: &Path, n_samples_known: usize) -> Result<u32> {
+        let (version, path, text) =
+            persist::latest_model_snapshot(data_dir)?.ok_or_else(|| PipelineError::Model {
+                path: data_dir.join("models").display().to_string(),
+                reason: "no snapshot".into(),
+            })?;
+        let (model, n_samples) = parse_snapshot(&text).map_err(|reason| PipelineError::Model {
+            path: path.display().to_string(),
+            reason,
+        })?;
+        self.model = Some(Arc::new(model));
+        self.model_version = version;
+        self.model_n_samples = n_samples.min(n_samples_known);
+        tracing::info!(
+            version,
+            n_samples,
+            "loaded model snapshot {}",
+            path.display()
+        );
+        Ok(version)
+    }
+
+    /// Starts a training on `samples` when due: at least `min_train_samples`, and no model yet,
+    /// `retrain_every_samples` new samples, or `retrain_period_s` of stamp time since the last
+    /// trigger with a new sample. Not while paused, before the featurizer exists, or while a
+    /// job runs (the next sample re-checks).
+    pub fn maybe_trigger(
+        &mut self,
+        samples: &[Sample],
+        featurizer_ready: bool,
+        params: &Params,
+        stamp_ns: i64,
+    ) {
+        if self.paused || !featurizer_ready {
+            return;
+        }
+        let n = samples.len();
+        if n < params.min_train_samples as usize {
+            return;
+        }
+        let new = n.saturating_sub(self.model_n_samples);
+        let by_count = self.model.is_none() || new >= params.retrain_every_samples as usize;
+        let by_time = new > 0
+            && self
+                .last_trigger_stamp_ns
+                .is_some_and(|t| stamp_ns - t >= (params.retrain_period_s * 1e9) as i64);
+        if !(by_count || by_time) {
+            return;
+        }
+        if self.active() {
+            return; // the next sample re-checks
+        }
+        let warm = self.model.as_ref().map(|m| (**m).clone());
+        let job = training_job(samples, params, warm);
+        match self.trainer.submit(stamp_ns, n, job) {
+            Ok(Some(_)) => {
+                self.last_trigger_stamp_ns = Some(stamp_ns);
+                self.model_n_samples = n; // samples counted from this trigger on
+                if params.deterministic_training {
+                    self.pending = Some(PendingSwap {
+                        due_stamp_ns: stamp_ns + (params.train_latency_s * 1e9) as i64,
+                    });
+                }
+            }
+            Ok(None) => {}
+            Err(e) => tracing::error!("cannot start training: {e}"),
+        }
+    }
+
+    /// Polls (live) or, at its due stamp, waits for (deterministic) the running training job.
+    pub fn poll(
+        &mut self,
+        stamp_ns: i64,
+        newest_stamp_ns: i64,
+        params: &Params,
+        data_dir: &Path,
+        drops: &mut Drops,
+        out: &mut Vec<Output>,
+    ) {
+        if params.deterministic_training {
+            if let Some(p) = self.pending {
+                if stamp_ns >= p.due_stamp_ns {
+                    self.finish_blocking(newest_stamp_ns, params, data_dir, drops, out);
+                }
+            }
+        } else if let Some(o) = self.trainer.try_take() {
+            self.apply_outcome(o, stamp_ns, params, data_dir, drops, out);
+        }
+    }
+
+    /// Waits for the running job (if any) and swaps its model in at `newest_stamp_ns`.
+    pub fn finish_blocking(
+        &mut self,
+        newest_stamp_ns: i64,
+        params: &Params,
+        data_dir: &Path,
+        drops: &mut Drops,
+        out: &mut Vec<Output>,
+    ) {
+        self.pending = None;
+        match self.trainer.wait() {
+            Ok(Some(o)) => {
+                let stamp = newest_stamp_ns.max(0);
+                self.apply_outcome(o, stamp, params, data_dir, drops, out)
+            }
+            Ok(None) => {}
+            Err(e) => tracing::error!("{e}"),
+        }
+    }
+
+    fn apply_outcome(
+        &mut self,
+        o: TrainOutcome<SlipModel>,
+        stamp_ns: i64,
+        params: &Params,
+        data_dir: &Path,
+        drops: &mut Drops,
+        out: &mut Vec<Output>,
+    ) {
+        let JobInfo { n_samples, .. } = o.info;
+        match o.result {
+            Ok(model) => {
+                self.model_version += 1;
+                self.n_trainings += 1;
+                self.last_training_s = if params.deterministic_training {
+                    0.0
+                } else {
+                    o.train_ms / 1e3
+                };
+                self.last_training_stamp_ns = stamp_ns;
+                let model = Arc::new(model);
+                self.model = Some(model.clone());
+                tracing::info!(
+                    version = self.model_version,
+                    n_samples,
+                    ll = model.summary().log_likelihood,
+                    "model swapped in"
+                );
+                match snapshot_json(&model, self.model_version, n_samples) {
+                    Ok(text) => {
+                        if let Err(e) =
+                            persist::write_model_snapshot(data_dir, self.model_version, &text)
+                        {
+                            tracing::error!("model snapshot not written: {e}");
+                        }
+                    }
+                    Err(e) => tracing::error!("model snapshot not written: {e}"),
+                }
+                out.push(Output::model(
+                    params,
+                    &model,
+                    self.model_version,
+                    n_samples,
+                    stamp_ns,
+                ));
+            }
+            Err(e) => {
+                tracing::warn!(n_samples, "training failed: {e}");
+                drops.add_named("training_failed", 1);
+            }
+        }
+    }
+}
+
+/// The training job on `samples`: the columns of every sample with the first sample's feature
+/// dimension and finite features, warm-started from `warm`.
+fn training_job(samples: &[Sample], params: &Params, warm: Option<SlipModel>) -> JobFn<SlipModel> {
+    let d = samples.first().map(|s| s.features.len()).unwrap_or(0);
+    let mut feats = Vec::with_capacity(samples.len() * d);
+    let mut slope = Vec::with_capacity(samples.len());
+    let mut slip = Vec::with_capacity(samples.len());
+    for s in samples {
+        if s.features.len() == d && s.features.iter().all(|v| v.is_finite()) {
+            feats.extend_from_slice(&s.features);
+            slope.push(s.slope_deg);
+            slip.push(s.slip_pct);
+        }
+    }
+    let params = params.clone();
+    Box::new(move || train_model(&params, d, feats, slope, slip, warm))
+}
+
+/// Learner parameters of the pipeline for one scenario.
+pub fn em_params(params: &Params, scenario: Scenario) -> slipmap_learn::SlipEmParams {
+    let classes = if params.n_classes == 0 {
+        ClassCount::Auto {
+            min: 1,
+            max: params.max_classes as usize,
+        }
+    } else {
+        ClassCount::Fixed(params.n_classes as usize)
+    };
+    let mut p = SlipEm::params(3);
+    p.classes = classes;
+    p.scenario = scenario;
+    p.max_iters = params.em_max_iters as usize;
+    p.n_restarts = params.em_restarts as usize;
+    p.sub_components = params.em_sub_components as usize;
+    p.seed = params.seed as u64;
+    p.nonneg = params.nonneg_theta;
+    p.basis.scaling.offset_deg = params.curve_slope_offset_deg;
+    p.basis.scaling.scale_deg = params.curve_slope_scale_deg;
+    p.ridge = params.curve_ridge;
+    p
+}
+
+/// One training run: warm-started EM from the previous model and a cold EM with restarts; the
+/// lower BIC wins (a warm start alone can stay in an early poor optimum).
+fn train_model(
+    params: &Params,
+    d: usize,
+    feats: Vec<f64>,
+    slope: Vec<f64>,
+    slip: Vec<f64>,
+    warm: Option<SlipModel>,
+) -> Result<SlipModel> {
+    let ds =
+        SlipDataset::new(d.max(1), feats, slope, slip).map_err(|e| PipelineError::Training {
+            reason: e.to_string(),
+        })?;
+    let base = em_params(params, Scenario::Automatic);
+    let cold = base.fit(&ds).map_err(|e| PipelineError::Training {
+        reason: e.to_string(),
+    });
+    let warm_fit = match (warm, params.n_classes) {
+        (Some(m), k) if k > 0 && m.n_features() == d && m.n_classes() == k as usize => {
+            base.clone().warm_start(Some(m)).fit(&ds).ok()
+        }
+        _ => None,
+    };
+    match (cold, warm_fit) {
+        (Ok(c), Some(w)) => Ok(if w.summary().fit_bic < c.summary().fit_bic {
+            w
+        } else {
+            c
+        }),
+        (Ok(c), None) => Ok(c),
+        (Err(_), Some(w)) => Ok(w),
+        (Err(e), None) => Err(e),
+    }
+}
+
+/// A model snapshot file: pipeline bookkeeping around the learner's versioned JSON.
+fn snapshot_json(model: &SlipModel, version: u32, n_samples: usize) -> Result<String> {
+    let m = model.to_json().map_err(|e| PipelineError::Training {
+        reason: e.to_string(),
+    })?;
+    let mv: serde_json::Value = serde_json::from_str(&m).map_err(|e| PipelineError::Training {
+        reason: e.to_string(),
+    })?;
+    let v = serde_json::json!({"format": 1, "model_version": version, "n_samples": n_samples, "model": mv});
+    serde_json::to_string_pretty(&v).map_err(|e| PipelineError::Training {
+        reason: e.to_string(),
+    })
+}
+
+/// Parses a snapshot written by [`snapshot_json`] (or a bare learner model JSON).
+fn parse_snapshot(text: &str) -> std::result::Result<(SlipModel, usize), String> {
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
+    if let Some(m) = v.get("model") {
+        let n = v.get("n_samples").and_then(|x| x.as_u64()).unwrap_or(0) as usize;
+        let model = SlipModel::from_json(&m.to_string()).map_err(|e| e.to_string())?;
+        Ok((model, n))
+    } else {
+        let model = SlipModel::from_json(text).map_err(|e| e.to_string())?;
+        let n = model.summary().n_samples;
+        Ok((model, n))
+    }
+}

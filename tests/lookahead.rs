@@ -1,0 +1,87 @@
+//! The look-ahead costmap with the shipped defaults (config/slipmap.yaml, no -p flags):
+//! grey and colour cameras learn (`features: auto` chooses ground features from the encoding),
+//! and cells far ahead are predicted, scored against the simulator's truth by the replay's own
+//! costmap scorer.
+
+#![allow(clippy::unwrap_used)] // test helpers
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use common::{output_ok, shared_data, slipmap_bin, workspace_root};
+
+/// Simulated seconds of each bag: one lap of the park world at 320x240 (the first model comes
+/// after 20 samples; costmaps before it are all unknown and count against coverage).
+const SIM_SECONDS: &str = "120";
+
+fn simulate(encoding: &str, out: &Path) {
+    let mut c = Command::new(slipmap_bin());
+    c.current_dir(workspace_root())
+        .args([
+            "sim",
+            "--world",
+            "config/worlds/park.yaml",
+            "--seconds",
+            SIM_SECONDS,
+        ])
+        .args(["--width", "320", "--height", "240"])
+        .args(["--seed", "1", "--encoding", encoding, "--out"])
+        .arg(out);
+    output_ok(&mut c, "sim");
+}
+
+fn replay_defaults(bag: &Path, out: &Path) -> serde_json::Value {
+    let mut c = Command::new(slipmap_bin());
+    c.arg("replay")
+        .arg(bag)
+        .arg("--params")
+        .arg(workspace_root().join("config/slipmap.yaml"))
+        .arg("--out")
+        .arg(out)
+        .args(["--quiet", "--no-timing"]);
+    output_ok(&mut c, "replay");
+    serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn default_params_learn_and_predict_ahead_on_grey_and_colour_cameras() {
+    if shared_data().is_none() {
+        eprintln!("skipping: ../shared/data not found (the park world's textures)");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let mut reports = Vec::new();
+    for (encoding, features) in [
+        ("mono8", "ground"),
+        ("rgb8", "ground_colour"),
+        ("bgr8", "ground_colour"),
+    ] {
+        let bag = tmp.path().join(encoding);
+        simulate(encoding, &bag);
+        let r = replay_defaults(&bag, &tmp.path().join(format!("out_{encoding}")));
+        let c = &r["costmap"];
+        eprintln!(
+            "{encoding}: features {} samples {} models {} drops {} ahead {}",
+            r["features"], r["samples"], r["models"], r["drops"], c["ahead"]
+        );
+        assert_eq!(r["features"], features, "{encoding}: auto features");
+        let samples = r["samples"].as_u64().unwrap();
+        assert!(samples >= 20, "{encoding}: {samples} samples");
+        assert!(r["models"].as_u64().unwrap() >= 1, "{encoding}: a model");
+        assert_eq!(r["drops"]["feature_failed"], serde_json::Value::Null);
+        // Cells ahead are known well before the robot reaches them: coverage of the cells
+        // 1-6 m ahead that the camera has seen.
+        let known = c["ahead"]["cells"].as_u64().unwrap();
+        let coverage = c["ahead"]["coverage_pct"].as_f64().unwrap();
+        assert!(known > 1000, "{encoding}: {known} known cells ahead");
+        assert!(coverage >= 40.0, "{encoding}: coverage ahead {coverage} %");
+        let mae = c["ahead"]["mae_pct"].as_f64().unwrap();
+        assert!(mae.is_finite() && mae < 10.0, "{encoding}: MAE ahead {mae}");
+        reports.push(r);
+    }
+    // bgr8 is rgb8 with the channels swapped: the pipeline reads the same picture from both.
+    assert_eq!(reports[1]["costmap"], reports[2]["costmap"]);
+    assert_eq!(reports[1]["samples"], reports[2]["samples"]);
+}
