@@ -85,3 +85,84 @@ fn default_params_learn_and_predict_ahead_on_grey_and_colour_cameras() {
     assert_eq!(reports[1]["costmap"], reports[2]["costmap"]);
     assert_eq!(reports[1]["samples"], reports[2]["samples"]);
 }
+
+/// Judging seeds (>= 1000: held-out photos, never used to choose defaults), small and short
+/// enough for CI: 320x240, 150 s each.
+const HELD_OUT_SEEDS: &str = "1000..1003";
+/// Least coverage ahead (%) on each of them (measured 38.4, 38.3, 53.2 %; the first model comes
+/// after 20 samples, and costmaps before it count as unknown).
+const COVERAGE_FLOOR_PCT: f64 = 30.0;
+/// Largest MAE ahead as a multiple of the terrain-blind baseline's (floored at 1 point); measured
+/// 1.19, 0.83, 1.89.
+const TERRAIN_BLIND_BOUND: f64 = 2.5;
+
+#[test]
+fn held_out_randomized_worlds_are_predicted_ahead() {
+    if shared_data().is_none() {
+        eprintln!("skipping: ../shared/data not found (the randomized worlds' photos)");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let json_path = tmp.path().join("worlds.json");
+    let mut c = Command::new(slipmap_bin());
+    c.current_dir(workspace_root())
+        .args([
+            "bench",
+            "worlds",
+            "--seeds",
+            HELD_OUT_SEEDS,
+            "--seconds",
+            "150",
+        ])
+        .args(["--width", "320", "--height", "240"])
+        .arg("--params")
+        .arg(workspace_root().join("config/slipmap.yaml"))
+        .arg("--bags")
+        .arg(tmp.path().join("bags"))
+        .arg("--out")
+        .arg(tmp.path().join("out"))
+        .arg("--json")
+        .arg(&json_path);
+    let o = output_ok(&mut c, "slipmap bench worlds");
+    eprintln!("{}", String::from_utf8_lossy(&o.stdout));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
+    let worlds = j["worlds"].as_array().unwrap();
+    assert_eq!(worlds.len(), 3);
+    for w in worlds {
+        assert!(w["error"].is_null(), "world failed: {w}");
+        let get = |k: &str| {
+            w[k].as_f64()
+                .unwrap_or_else(|| panic!("{k} missing in {w}"))
+        };
+        let (mae, blind, zero, cov) = (
+            get("mae_ahead_pct"),
+            get("terrain_blind_ahead_pct"),
+            get("constant_0_ahead_pct"),
+            get("coverage_ahead_pct"),
+        );
+        eprintln!(
+            "seed {}: MAE ahead {mae} (terrain-blind {blind}, constant 0 {zero}), coverage {cov} %",
+            w["seed"]
+        );
+        // Every drawn camera learns with the defaults and predicts most of what it has seen ahead.
+        assert!(w["samples"].as_u64().unwrap() >= 40, "samples: {w}");
+        assert!(
+            cov >= COVERAGE_FLOOR_PCT,
+            "seed {}: coverage ahead {cov} %",
+            w["seed"]
+        );
+        // Better than no map at all (constant 0), and within a bound of the oracle-slope
+        // terrain-blind baseline (which this product does not yet beat: see the README).
+        assert!(
+            mae < zero,
+            "seed {}: MAE ahead {mae} vs constant 0 {zero}",
+            w["seed"]
+        );
+        assert!(
+            mae <= TERRAIN_BLIND_BOUND * blind.max(1.0),
+            "seed {}: MAE ahead {mae} vs terrain-blind {blind}",
+            w["seed"]
+        );
+    }
+}

@@ -403,6 +403,38 @@ impl CellPoints {
         stored
     }
 
+    /// Like [`Self::add`], but stores at most `max_per_cell` of the given points in any one cell,
+    /// evenly spread over that cell's points in their given order (a frame's points come in
+    /// image order, so the kept ones cover the whole visible part of the cell). With
+    /// `max_per_cell` a fraction of `max_points_per_cell`, a cell holds points from several
+    /// frames instead of the tail of the last one. Returns how many were stored.
+    pub fn add_spread(&mut self, points_in_level_odom: &[Point3<f64>], max_per_cell: usize) -> usize {
+        let grid = *self.map.grid();
+        let finite = |p: &Point3<f64>| p.coords.iter().all(|c| c.is_finite());
+        let mut counts: std::collections::BTreeMap<CellIdx, (usize, usize)> = Default::default();
+        for p in points_in_level_odom.iter().filter(|p| finite(p)) {
+            if let Some(idx) = grid.cell_of_point(p) {
+                counts.entry(idx).or_insert((0, 0)).0 += 1;
+            }
+        }
+        let k = max_per_cell.max(1);
+        let mut kept = Vec::with_capacity(points_in_level_odom.len().min(counts.len() * k));
+        for p in points_in_level_odom.iter().filter(|p| finite(p)) {
+            let Some(idx) = grid.cell_of_point(p) else {
+                continue;
+            };
+            let Some((n, j)) = counts.get_mut(&idx) else {
+                continue;
+            };
+            // The j-th of n points is kept when floor(j k / n) steps: k evenly spaced ones.
+            if *n <= k || (*j * k) / *n != ((*j + 1) * k) / *n {
+                kept.push(*p);
+            }
+            *j += 1;
+        }
+        self.add(&kept)
+    }
+
     /// Moves the window with the robot (odom, m); evicted cells' points are dropped. Returns how many cells.
     pub fn recentre(&mut self, robot_in_odom: &nalgebra::Point2<f64>) -> usize {
         let ev = self.map.recentre(robot_in_odom);

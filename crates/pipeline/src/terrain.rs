@@ -21,6 +21,12 @@ use crate::state::{CellInfo, FramePose};
 
 /// Largest number of stereo points kept per cell (ring buffer).
 const MAX_POINTS_PER_CELL: usize = 120;
+/// Most points one frame adds to a cell (evenly spread over its points in that frame), so that
+/// a cell holds the points of its last six views: averaging their independent stereo noise
+/// (a near cell gets about a thousand points per frame, and the ring used to hold only the
+/// nearest rows of the last view: 2.0 deg RMS against 0.22 deg on a 320x240 rig seeing the
+/// ground from 1.8 m, truth poses).
+const MAX_POINTS_PER_FRAME_PER_CELL: usize = MAX_POINTS_PER_CELL / 6;
 /// Longest horizontal step (m) between frames integrated on the tilt plane (`height_from_tilt`).
 const MAX_TILT_STEP_M: f64 = 1.0;
 /// Pixel stride of the reprojection (every n-th row and column, full-resolution pixels).
@@ -29,6 +35,13 @@ const POINT_STRIDE_PX: usize = 2;
 const MIN_DISPARITY_PX: f64 = 0.5;
 /// A cell's plane is refit at most every this many frames once known.
 const PLANE_REFIT_FRAMES: u64 = 3;
+/// Planes tilted more than this (deg) from level are not ground (a fit to mismatches).
+const MAX_PLANE_TILT_DEG: f64 = 40.0;
+/// Least points in each of the nine cells of a neighbourhood for its plane: a plane over a
+/// partly seen neighbourhood (the start, beside a turn) is an extrapolation (on four
+/// randomized worlds, truth poses: 2-5 deg RMS on the 2 % of driven cells with a neighbour
+/// short of points, against 0.6-1.1 deg on the others).
+const MIN_NEIGHBOUR_POINTS: usize = 10;
 /// Automatic search range (`max_disparity_px: 0`): the disparity of the nearest flat ground the
 /// camera sees times this (ground rising ahead of the robot, roughness, body pitch on a bump).
 const AUTO_DISPARITY_MARGIN: f64 = 1.25;
@@ -158,6 +171,8 @@ pub(crate) struct Terrain {
     /// The internal matcher and the plan it was built for.
     matcher: Option<(StereoPlan, SgmMatcher)>,
     tilt_height: Option<TiltHeight>,
+    /// Cells whose neighbourhood got points at the previous frame.
+    changed: BTreeSet<CellIdx>,
 }
 
 impl Terrain {
@@ -175,6 +190,7 @@ impl Terrain {
             points,
             matcher: None,
             tilt_height: None,
+            changed: BTreeSet::new(),
         })
     }
 
@@ -182,6 +198,7 @@ impl Terrain {
     pub fn clear(&mut self) {
         self.points.map.clear();
         self.tilt_height = None;
+        self.changed.clear();
     }
 
     /// base_link in the gravity-levelled odom frame: VO's heading and position, the body's
@@ -279,9 +296,14 @@ impl Terrain {
     }
 
     /// Moves the point store and the cell window with the robot, adds the frame's points and
-    /// refits the planes of the cells that got points (cells are created here). Each cell with
-    /// a plane is refit at most every [`PLANE_REFIT_FRAMES`] frames (staggered by index, phase
-    /// from `n_frames`): bounded cost per frame.
+    /// refits the planes of the cells whose neighbourhood (the cell and its 8 neighbours, what
+    /// the plane is fit to) got points; cells are created here when they get points. Each cell
+    /// with a plane is refit at most every [`PLANE_REFIT_FRAMES`] frames (staggered by index,
+    /// phase from `n_frames`): bounded cost per frame; and once more, whatever the phase, at the
+    /// first frame its neighbourhood gets no points, so that its plane holds the final points
+    /// of all nine cells (the cells ahead are seen last, from nearest: without that refit a
+    /// cell kept the plane of its own last view, with the far, noisy view of the cells ahead,
+    /// which tilted driven cells downhill by about 1 deg on narrow-baseline rigs).
     pub fn add_points(
         &mut self,
         points_in_odom: &[Point3<f64>],
@@ -292,17 +314,20 @@ impl Terrain {
     ) {
         self.points.recentre(robot_xy);
         let _ = cells.recentre(robot_xy);
-        self.points.add(points_in_odom);
         let grid = *cells.grid();
-        let mut dirty = BTreeSet::new();
+        self.points
+            .add_spread(points_in_odom, MAX_POINTS_PER_FRAME_PER_CELL);
+        let mut got = BTreeSet::new();
         for p in points_in_odom {
             if let Some(c) = grid.cell_of_point(p) {
-                dirty.insert(c);
+                got.insert(c);
             }
         }
+        let changed: BTreeSet<CellIdx> = got.iter().flat_map(|c| c.with_neighbours()).collect();
         let phase = n_frames % PLANE_REFIT_FRAMES;
-        let refit: Vec<CellIdx> = dirty
-            .into_iter()
+        let mut refit: Vec<CellIdx> = changed
+            .iter()
+            .copied()
             .filter(|c| {
                 let has = cells.get(*c).is_some_and(|i| i.plane.is_some());
                 !has || (i64::from(c.ix) + i64::from(c.iy)).rem_euclid(PLANE_REFIT_FRAMES as i64)
@@ -310,6 +335,9 @@ impl Terrain {
                     == phase
             })
             .collect();
+        // Final refits: neighbourhoods that changed at the previous frame and not at this one.
+        refit.extend(self.changed.difference(&changed).copied());
+        self.changed = changed;
         let plane_params = PlaneFitParams {
             min_points: params.min_cell_points as usize,
             iterations: 5,
@@ -324,11 +352,19 @@ impl Terrain {
             if own == 0 {
                 continue;
             }
+            let seen = c.with_neighbours().iter().all(|n| {
+                self.points.map.get(*n).map_or(0, |v| v.len()) >= MIN_NEIGHBOUR_POINTS
+            });
             let nb = self.points.neighbourhood(c);
-            let fit = fit_plane_robust(&nb, &plane_params).ok().filter(|f| {
+            let fit = seen.then(|| fit_plane_robust(&nb, &plane_params).ok()).flatten().filter(|f| {
                 f.rms_residual_m <= plane_params.max_rms_m
                     && (f.n_inliers as f64) >= plane_params.min_inlier_frac * f.n_points as f64
+                    && f.tilt_deg() <= MAX_PLANE_TILT_DEG
             });
+            // Cells are created when they get points; a neighbour's refit only updates it.
+            if !got.contains(&c) && cells.get(c).is_none() {
+                continue;
+            }
             if let Some(info) = cells.get_or_insert_with(c, || CellInfo::new(target)) {
                 if fit.is_some() {
                     info.plane = fit;
@@ -364,16 +400,6 @@ fn drop_out_of_reach(
             .filter_map(|u| rig.plane_disparity_px(base_from_optical, *u, v_px))
             .fold(f64::NEG_INFINITY, f64::max);
         let row = &mut data[v * w..(v + 1) * w];
-        // SLOPE_DIAG temporary knobs
-        let diag_bottom: usize = std::env::var("SLOPE_DIAG_BOTTOM").ok().and_then(|x| x.parse().ok()).unwrap_or(0);
-        let diag_left: f64 = std::env::var("SLOPE_DIAG_LEFT").ok().and_then(|x| x.parse().ok()).unwrap_or(0.0);
-        if diag_left > 0.0 {
-            let band = ((near.max(0.0) * diag_left / f).ceil() as usize).min(w);
-            row[..band].fill(f32::NAN);
-        }
-        if v + diag_bottom >= h {
-            row.fill(f32::NAN);
-        }
         if near * AUTO_DISPARITY_MARGIN > reach {
             row.fill(f32::NAN);
         } else {

@@ -590,8 +590,11 @@ fn print_summary(r: &serde_json::Value) {
             .unwrap_or_else(|| "n/a".into())
     };
     println!(
-        "samples: {}  frames: {}  models: {}",
-        r["samples"], r["frames"], r["models"]
+        "samples: {}  frames: {}  models: {}  features: {}",
+        r["samples"],
+        r["frames"],
+        r["models"],
+        r["features"].as_str().unwrap_or("?")
     );
     println!(
         "slope RMS: {} deg (bias {})   slip measurement RMS: {} %",
