@@ -408,7 +408,11 @@ impl CellPoints {
     /// image order, so the kept ones cover the whole visible part of the cell). With
     /// `max_per_cell` a fraction of `max_points_per_cell`, a cell holds points from several
     /// frames instead of the tail of the last one. Returns how many were stored.
-    pub fn add_spread(&mut self, points_in_level_odom: &[Point3<f64>], max_per_cell: usize) -> usize {
+    pub fn add_spread(
+        &mut self,
+        points_in_level_odom: &[Point3<f64>],
+        max_per_cell: usize,
+    ) -> usize {
         let grid = *self.map.grid();
         let finite = |p: &Point3<f64>| p.coords.iter().all(|c| c.is_finite());
         let mut counts: std::collections::BTreeMap<CellIdx, (usize, usize)> = Default::default();

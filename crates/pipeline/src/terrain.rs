@@ -352,15 +352,19 @@ impl Terrain {
             if own == 0 {
                 continue;
             }
-            let seen = c.with_neighbours().iter().all(|n| {
-                self.points.map.get(*n).map_or(0, |v| v.len()) >= MIN_NEIGHBOUR_POINTS
-            });
+            let seen = c
+                .with_neighbours()
+                .iter()
+                .all(|n| self.points.map.get(*n).map_or(0, |v| v.len()) >= MIN_NEIGHBOUR_POINTS);
             let nb = self.points.neighbourhood(c);
-            let fit = seen.then(|| fit_plane_robust(&nb, &plane_params).ok()).flatten().filter(|f| {
-                f.rms_residual_m <= plane_params.max_rms_m
-                    && (f.n_inliers as f64) >= plane_params.min_inlier_frac * f.n_points as f64
-                    && f.tilt_deg() <= MAX_PLANE_TILT_DEG
-            });
+            let fit = seen
+                .then(|| fit_plane_robust(&nb, &plane_params).ok())
+                .flatten()
+                .filter(|f| {
+                    f.rms_residual_m <= plane_params.max_rms_m
+                        && (f.n_inliers as f64) >= plane_params.min_inlier_frac * f.n_points as f64
+                        && f.tilt_deg() <= MAX_PLANE_TILT_DEG
+                });
             // Cells are created when they get points; a neighbour's refit only updates it.
             if !got.contains(&c) && cells.get(c).is_none() {
                 continue;
