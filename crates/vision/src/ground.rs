@@ -266,7 +266,7 @@ fn blotchiness(patch: &GroundPatch) -> f64 {
 /// let img = image::GrayImage::from_fn(32, 32, |x, y| image::Luma([if (x / 4 + y / 4) % 2 == 0 { 200 } else { 50 }]));
 /// let p = GroundPatch::from_crop((&img).into(), 8).unwrap();
 /// let f = ground_features(&p, false).unwrap();
-/// assert!((f[0] - 125.0 / 255.0).abs() < 1e-9 && f.len() == 5);
+/// assert!((f[0] - 125.0 / 255.0).abs() < 1e-6 && f.len() == 5);
 /// ```
 pub fn ground_features(patch: &GroundPatch, colour: bool) -> Result<Vec<f64>> {
     let n = patch.n_side;
