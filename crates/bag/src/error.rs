@@ -23,6 +23,24 @@ pub enum BagError {
         /// The underlying error.
         source: mcap::McapError,
     },
+    /// A record or chunk claims more bytes than the file (or the chunk) can hold: a corrupted
+    /// length, or a file cut in the middle of a record. Detected before anything is allocated.
+    #[error(
+        "corrupted or truncated MCAP file {path} after {messages_read} complete messages: \
+         {what} needs {claimed} bytes but only {available} can be there"
+    )]
+    TooLong {
+        /// The MCAP file.
+        path: PathBuf,
+        /// Messages successfully read from this file before the error.
+        messages_read: u64,
+        /// What claims the size.
+        what: &'static str,
+        /// The size claimed (bytes).
+        claimed: u64,
+        /// What the file or chunk can hold (bytes).
+        available: u64,
+    },
     /// The MCAP writer reported an error.
     #[error("MCAP write error in {path}: {source}")]
     McapWrite {
@@ -38,6 +56,15 @@ pub enum BagError {
         path: PathBuf,
         /// What is wrong.
         message: String,
+    },
+    /// `metadata.yaml` is not valid YAML of the rosbag2 layout (the parser error is the source).
+    #[error("bad rosbag2 metadata {path}")]
+    MetadataYaml {
+        /// The metadata file.
+        path: PathBuf,
+        /// The YAML error.
+        #[source]
+        source: serde_yaml::Error,
     },
     /// The path is neither an `.mcap` file nor a bag folder with MCAP files.
     #[error("{path} is not an MCAP file or a rosbag2 folder with .mcap files (try the folder that holds metadata.yaml)")]

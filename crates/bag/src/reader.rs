@@ -78,9 +78,9 @@ impl BagReader {
         let metadata = if yaml_path.is_file() {
             let text = std::fs::read_to_string(&yaml_path).map_err(io_err(&yaml_path))?;
             let doc: MetadataFile =
-                serde_yaml::from_str(&text).map_err(|e| BagError::Metadata {
+                serde_yaml::from_str(&text).map_err(|source| BagError::MetadataYaml {
                     path: yaml_path.clone(),
-                    message: e.to_string(),
+                    source,
                 })?;
             Some(doc.rosbag2_bagfile_information)
         } else {
@@ -192,15 +192,112 @@ struct ChannelInfo {
     selected: bool,
 }
 
-/// Streaming reader of one MCAP file.
-struct FileStream {
-    path: PathBuf,
-    file: File,
-    reader: LinearReader,
+/// Largest uncompressed size a compressed chunk of `compressed` bytes can decode to: zstd
+/// needs at least 4 bytes (block header and one RLE byte) per 128 KiB block, lz4 at least one
+/// byte per 255 bytes of a match; an uncompressed chunk holds exactly its bytes.
+fn chunk_capacity(compression: &str, compressed: usize) -> u64 {
+    let c = compressed as u64;
+    match compression {
+        "" => c,
+        "zstd" => c.saturating_mul(32 << 10).saturating_add(128 << 10),
+        "lz4" => c.saturating_mul(256).saturating_add(64 << 10),
+        // Unsupported: the chunk reader reports the compression, nothing is decoded.
+        _ => c,
+    }
+}
+
+/// Schemas and channels seen so far in one file, and the topic selection.
+struct Catalog {
     schemas: BTreeMap<u16, Arc<str>>,
     channels: BTreeMap<u16, ChannelInfo>,
     filter: Option<BTreeSet<String>>,
     messages_read: u64,
+}
+
+impl Catalog {
+    /// Takes one record: a selected message is returned, schemas and channels are noted.
+    /// Parses one record and [`Catalog::take`]s it; a record that does not parse is an error.
+    fn parse_and_take(
+        &mut self,
+        opcode: u8,
+        data: &[u8],
+        path: &Path,
+    ) -> Option<Result<RawMessage>> {
+        match mcap::parse_record(opcode, data) {
+            Ok(record) => self.take(record, path),
+            Err(source) => Some(Err(BagError::Mcap {
+                path: path.to_path_buf(),
+                messages_read: self.messages_read,
+                source,
+            })),
+        }
+    }
+
+    fn take(&mut self, record: Record<'_>, path: &Path) -> Option<Result<RawMessage>> {
+        match record {
+            Record::Schema { header, .. } => {
+                self.schemas
+                    .insert(header.id, Arc::from(header.name.as_str()));
+            }
+            Record::Channel(c) => {
+                let type_name = self
+                    .schemas
+                    .get(&c.schema_id)
+                    .cloned()
+                    .unwrap_or_else(|| Arc::from(""));
+                let selected = self.filter.as_ref().is_none_or(|f| f.contains(&c.topic));
+                self.channels.insert(
+                    c.id,
+                    ChannelInfo {
+                        topic: Arc::from(c.topic.as_str()),
+                        type_name,
+                        encoding: Arc::from(c.message_encoding.as_str()),
+                        selected,
+                    },
+                );
+            }
+            Record::Message { header, data } => {
+                let Some(ch) = self.channels.get(&header.channel_id) else {
+                    return Some(Err(BagError::UnknownChannel {
+                        path: path.to_path_buf(),
+                        channel_id: header.channel_id,
+                    }));
+                };
+                if !ch.selected {
+                    return None;
+                }
+                self.messages_read += 1;
+                return Some(Ok(RawMessage {
+                    topic: ch.topic.clone(),
+                    type_name: ch.type_name.clone(),
+                    encoding: ch.encoding.clone(),
+                    log_time_ns: header.log_time,
+                    publish_time_ns: header.publish_time,
+                    data: data.into_owned(),
+                }));
+            }
+            _ => {}
+        }
+        None
+    }
+}
+
+/// Streaming reader of one MCAP file.
+///
+/// Every allocation is bounded by what the file can hold: a read is only made for bytes that
+/// remain in the file (a record claiming more is an error before anything is allocated), and
+/// each chunk is decoded by its own reader whose record limit is what that chunk can hold.
+struct FileStream {
+    path: PathBuf,
+    file: File,
+    /// File length (bytes; re-read when a read would go past it, for a file still growing).
+    len: u64,
+    /// Bytes read from the file so far.
+    pos: u64,
+    reader: LinearReader,
+    /// Reader of the chunk being read, if any.
+    chunk: Option<LinearReader>,
+    catalog: Catalog,
     finished: bool,
 }
 
@@ -208,20 +305,24 @@ impl FileStream {
     fn open(path: &Path, filter: Option<BTreeSet<String>>) -> Result<Self> {
         let file = File::open(path).map_err(io_err(path))?;
         let len = file.metadata().map_err(io_err(path))?.len();
-        // Cap record sizes so a corrupted length field cannot request a huge allocation.
-        let limit = usize::try_from(len.saturating_mul(4).max(256 << 20)).unwrap_or(usize::MAX);
+        // No record (chunks included: they are emitted whole) is longer than the file.
+        let limit = usize::try_from(len).unwrap_or(usize::MAX);
         let options = LinearReaderOptions::default()
-            .with_prevalidate_chunk_crcs(true)
-            .with_validate_chunk_crcs(true)
+            .with_emit_chunks(true)
             .with_record_length_limit(limit);
         Ok(Self {
             path: path.to_path_buf(),
             file,
+            len,
+            pos: 0,
             reader: LinearReader::new_with_options(options),
-            schemas: BTreeMap::new(),
-            channels: BTreeMap::new(),
-            filter,
-            messages_read: 0,
+            chunk: None,
+            catalog: Catalog {
+                schemas: BTreeMap::new(),
+                channels: BTreeMap::new(),
+                filter,
+                messages_read: 0,
+            },
             finished: false,
         })
     }
@@ -229,9 +330,32 @@ impl FileStream {
     fn mcap_err(&self, source: mcap::McapError) -> BagError {
         BagError::Mcap {
             path: self.path.clone(),
-            messages_read: self.messages_read,
+            messages_read: self.catalog.messages_read,
             source,
         }
+    }
+
+    /// Refuses a read of `need` bytes that the rest of the file cannot hold (a corrupted or
+    /// truncated length), before anything is allocated.
+    fn check_room(&mut self, need: usize) -> Result<()> {
+        let need = need as u64;
+        if need > self.len.saturating_sub(self.pos) {
+            // The file may have grown since it was opened (a bag still being recorded).
+            if let Ok(m) = self.file.metadata() {
+                self.len = m.len();
+            }
+        }
+        let available = self.len.saturating_sub(self.pos);
+        if need > available {
+            return Err(BagError::TooLong {
+                path: self.path.clone(),
+                messages_read: self.catalog.messages_read,
+                what: "the next record",
+                claimed: need,
+                available,
+            });
+        }
+        Ok(())
     }
 
     /// The next selected message, `None` at the end, or an error (after which it is finished).
@@ -248,15 +372,40 @@ impl FileStream {
 
     fn next_inner(&mut self) -> Option<Result<RawMessage>> {
         loop {
+            if let Some(chunk) = self.chunk.as_mut() {
+                let (opcode, data) = match chunk.next_event() {
+                    None => {
+                        self.chunk = None;
+                        continue;
+                    }
+                    Some(Err(e)) => return Some(Err(self.mcap_err(e))),
+                    // The whole chunk is loaded: wanting more is its end (or a corrupt length).
+                    Some(Ok(LinearReadEvent::ReadRequest(_))) => {
+                        chunk.notify_read(0);
+                        continue;
+                    }
+                    Some(Ok(LinearReadEvent::Record { data, opcode })) => (opcode, data),
+                };
+                if let Some(r) = self.catalog.parse_and_take(opcode, data, &self.path) {
+                    return Some(r);
+                }
+                continue;
+            }
             let event = match self.reader.next_event()? {
                 Ok(ev) => ev,
                 Err(e) => return Some(Err(self.mcap_err(e))),
             };
             let (opcode, data) = match event {
                 LinearReadEvent::ReadRequest(n) => {
+                    if let Err(e) = self.check_room(n) {
+                        return Some(Err(e));
+                    }
                     let buf = self.reader.insert(n);
                     match self.file.read(buf) {
-                        Ok(k) => self.reader.notify_read(k),
+                        Ok(k) => {
+                            self.pos += k as u64;
+                            self.reader.notify_read(k);
+                        }
                         Err(source) => {
                             return Some(Err(BagError::Io {
                                 path: self.path.clone(),
@@ -268,64 +417,61 @@ impl FileStream {
                 }
                 LinearReadEvent::Record { data, opcode } => (opcode, data),
             };
-            let record = match mcap::parse_record(opcode, data) {
-                Ok(r) => r,
-                Err(e) => {
-                    let path = self.path.clone();
-                    let messages_read = self.messages_read;
-                    return Some(Err(BagError::Mcap {
-                        path,
-                        messages_read,
-                        source: e,
-                    }));
+            if opcode == mcap::records::op::CHUNK {
+                match open_chunk(data, &self.path, self.catalog.messages_read) {
+                    Ok(r) => self.chunk = Some(r),
+                    Err(e) => return Some(Err(e)),
                 }
-            };
-            match record {
-                Record::Schema { header, .. } => {
-                    self.schemas
-                        .insert(header.id, Arc::from(header.name.as_str()));
-                }
-                Record::Channel(c) => {
-                    let type_name = self
-                        .schemas
-                        .get(&c.schema_id)
-                        .cloned()
-                        .unwrap_or_else(|| Arc::from(""));
-                    let selected = self.filter.as_ref().is_none_or(|f| f.contains(&c.topic));
-                    self.channels.insert(
-                        c.id,
-                        ChannelInfo {
-                            topic: Arc::from(c.topic.as_str()),
-                            type_name,
-                            encoding: Arc::from(c.message_encoding.as_str()),
-                            selected,
-                        },
-                    );
-                }
-                Record::Message { header, data } => {
-                    let Some(ch) = self.channels.get(&header.channel_id) else {
-                        return Some(Err(BagError::UnknownChannel {
-                            path: self.path.clone(),
-                            channel_id: header.channel_id,
-                        }));
-                    };
-                    if !ch.selected {
-                        continue;
-                    }
-                    self.messages_read += 1;
-                    return Some(Ok(RawMessage {
-                        topic: ch.topic.clone(),
-                        type_name: ch.type_name.clone(),
-                        encoding: ch.encoding.clone(),
-                        log_time_ns: header.log_time,
-                        publish_time_ns: header.publish_time,
-                        data: data.into_owned(),
-                    }));
-                }
-                _ => {}
+                continue;
+            }
+            if let Some(r) = self.catalog.parse_and_take(opcode, data, &self.path) {
+                return Some(r);
             }
         }
     }
+}
+
+/// A reader of one chunk record (`body`: the record without opcode and length), its CRC
+/// checked before any record is yielded; a chunk claiming more than it can hold (see
+/// [`chunk_capacity`]) is an error before anything is decompressed.
+fn open_chunk(body: &[u8], path: &Path, messages_read: u64) -> Result<LinearReader> {
+    let mcap_err = |source| BagError::Mcap {
+        path: path.to_path_buf(),
+        messages_read,
+        source,
+    };
+    let (claimed, capacity) = match mcap::parse_record(mcap::records::op::CHUNK, body) {
+        Ok(Record::Chunk { header, data }) => (
+            header.uncompressed_size,
+            chunk_capacity(&header.compression, data.len()),
+        ),
+        Ok(_) => return Err(mcap_err(mcap::McapError::UnexpectedEoc)),
+        Err(e) => return Err(mcap_err(e)),
+    };
+    if claimed > capacity {
+        return Err(BagError::TooLong {
+            path: path.to_path_buf(),
+            messages_read,
+            what: "a chunk's uncompressed size",
+            claimed,
+            available: capacity,
+        });
+    }
+    let limit = usize::try_from(claimed.max(body.len() as u64)).unwrap_or(usize::MAX);
+    let options = LinearReaderOptions::default()
+        .with_skip_start_magic(true)
+        .with_skip_end_magic(true)
+        .with_prevalidate_chunk_crcs(true)
+        .with_validate_chunk_crcs(true)
+        .with_record_length_limit(limit);
+    let mut reader = LinearReader::new_with_options(options);
+    let n = body.len() + 9;
+    let buf = reader.insert(n);
+    buf[0] = mcap::records::op::CHUNK;
+    buf[1..9].copy_from_slice(&(body.len() as u64).to_le_bytes());
+    buf[9..n].copy_from_slice(body);
+    reader.notify_read(n);
+    Ok(reader)
 }
 
 /// Iterator over the messages of a bag (see [`BagReader::messages`]).

@@ -352,10 +352,7 @@ impl BagWriter {
         let meta = self.metadata();
         let yaml_err = |path: &Path| {
             let path = path.to_path_buf();
-            move |e: serde_yaml::Error| BagError::Metadata {
-                path,
-                message: e.to_string(),
-            }
+            move |source: serde_yaml::Error| BagError::MetadataYaml { path, source }
         };
         let inner = serde_yaml::to_string(&meta).map_err(yaml_err(&self.file_path))?;
         let mut record = BTreeMap::new();

@@ -299,7 +299,10 @@ fn truncated_files_yield_a_prefix_then_an_error() {
                 }
             }
             let err = err.unwrap_or_else(|| panic!("cut at {cut} bytes gave no error"));
-            assert!(matches!(err, BagError::Mcap { .. }), "{err}");
+            assert!(
+                matches!(err, BagError::Mcap { .. } | BagError::TooLong { .. }),
+                "{err}"
+            );
             assert_eq!(&all[..got.len()], &got[..], "cut at {frac}: not a prefix");
             assert!(got.len() >= last_count, "more data gave fewer messages");
             last_count = got.len();

@@ -12,7 +12,8 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "slipmap", version, about, long_about = None)]
 struct Cli {
-    /// Log filter (tracing `EnvFilter` syntax); `RUST_LOG` wins when set.
+    /// Log filter (tracing `EnvFilter` syntax; rustdds is kept to errors unless named);
+    /// `RUST_LOG` wins when set.
     #[arg(long, global = true, default_value = "info")]
     log: String,
     #[command(subcommand)]
@@ -50,13 +51,7 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .or_else(|_| tracing_subscriber::EnvFilter::try_new(&cli.log))
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .init();
+    slipmap_node::logging::init(&cli.log);
     let result = match cli.command {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Train(a) => cmd::train::run(a),

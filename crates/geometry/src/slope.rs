@@ -644,6 +644,49 @@ mod tests {
     }
 
     #[test]
+    fn add_spread_keeps_an_even_share_of_each_frame() {
+        let grid = CellGrid::default();
+        let map = CellMap::new(grid, 4.0).unwrap();
+        let mut cp = CellPoints::new(map, 120).unwrap();
+        cp.recentre(&Point2::new(0.0, 0.0));
+        // One "frame": 100 points across cell (0, 0) (x = 0.002 .. 0.398), 5 in cell (1, 0).
+        let frame = |z: f64| -> Vec<Point3<f64>> {
+            let mut v: Vec<_> = (0..100)
+                .map(|i| Point3::new(0.002 + 0.004 * i as f64, 0.2, z))
+                .collect();
+            v.extend((0..5).map(|i| Point3::new(0.5 + 0.01 * i as f64, 0.2, z)));
+            v
+        };
+        assert_eq!(cp.add_spread(&frame(0.0), 20), 25);
+        let c = cp.map.get(CellIdx::new(0, 0)).unwrap();
+        assert_eq!(c.len(), 20);
+        // Evenly spaced over the cell: every 5th point, up to its far edge.
+        let xs: Vec<f64> = c.iter().map(|p| p.x).collect();
+        assert!(
+            (xs[0] - 0.018).abs() < 1e-9 && (xs[19] - 0.398).abs() < 1e-9,
+            "{xs:?}"
+        );
+        assert!(xs.windows(2).all(|w| (w[1] - w[0] - 0.02).abs() < 1e-9));
+        assert_eq!(cp.map.get(CellIdx::new(1, 0)).unwrap().len(), 5);
+        // Six more frames: the ring holds the last six, 20 points each.
+        for k in 1..=6 {
+            cp.add_spread(&frame(f64::from(k)), 20);
+        }
+        let mut zs: Vec<i64> = cp
+            .map
+            .get(CellIdx::new(0, 0))
+            .unwrap()
+            .iter()
+            .map(|p| p.z as i64)
+            .collect();
+        zs.sort_unstable();
+        zs.dedup();
+        assert_eq!(zs, vec![1, 2, 3, 4, 5, 6]);
+        // Non-finite points are skipped.
+        assert_eq!(cp.add_spread(&[Point3::new(f64::NAN, 0.2, 0.0)], 20), 0);
+    }
+
+    #[test]
     fn cell_points_neighbourhood_slope() {
         let grid = CellGrid::default();
         let map = CellMap::new(grid, 4.0).unwrap();

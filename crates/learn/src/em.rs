@@ -21,7 +21,12 @@
 //! M-step (matching shared/ref/em_ref.py): `N_j = sum_i L_ij + 1e-10`, `pi_j = N_j / N`,
 //! weighted mean and covariance `+ cov_reg I`; `theta_j = (G^T W_j G + lambda_j I)^-1 G^T W_j z`
 //! with `lambda_j = ridge * max(N_j, 1)` (or Lawson-Hanson NNLS on the same normal equations);
-//! `sigma_j^2 = max(sum_i L_ij r_ij^2 / N_j, var_floor)`. With the outlier component each
+//! `sigma_j^2 = max(sum_i L_ij r_ij^2 / N_j, var_floor)`. With `curve_pool_samples = tau > 0`
+//! the curves are partially pooled: `theta_j = (S_j + lambda_j I + tau S)^-1 (b_j + tau S theta)`
+//! with `S` the mean per-sample Gram of all classes and `theta` their pooled fit, as if each
+//! class also had `tau` samples on the pooled curve, spread over the pooled slopes; the constant
+//! is projected out of `S` (`S - S e e^T S / e^T S e`), so a class keeps its own level and
+//! borrows the shape. With the outlier component each
 //! class's slip likelihood is `(1 - eps) N(z; G theta_j, sigma_j^2) + eps / (z_max - z_min)`,
 //! and the slip statistics are weighted by the posterior inlier probability.
 
@@ -890,6 +895,7 @@ fn run_pass(
 /// Settings the M-step needs.
 struct MCfg {
     ridge: f64,
+    pool: f64,
     cov_reg: f64,
     var_floor: f64,
     nonneg: bool,
@@ -899,6 +905,7 @@ impl MCfg {
     fn of(p: &SlipEmParams) -> MCfg {
         MCfg {
             ridge: p.ridge,
+            pool: p.curve_pool_samples,
             cov_reg: p.cov_reg,
             var_floor: p.var_floor_pct2,
             nonneg: p.nonneg,
@@ -931,6 +938,53 @@ fn m_step(
     };
     let mut a = [0.0; 64];
     let mut b = [0.0; 8];
+    // Partial pooling: each class's curve is fit as if it also had `tau` samples on the pooled
+    // curve, spread over the pooled slopes (prior precision tau * mean pooled Gram).
+    let tau = cfg.pool;
+    let mut pool_gram = [0.0; 64];
+    let mut pool_prior = [0.0; 8];
+    if fit_slip && tau > 0.0 && k > 1 {
+        let mut gz = [0.0; 8];
+        let mut nw = 0.0;
+        for j in 0..k {
+            let (_, swq, _, _, sgg, sgz, _) = st.class(j);
+            nw += swq;
+            for i in 0..p * p {
+                pool_gram[i] += sgg[i];
+            }
+            for i in 0..p {
+                gz[i] += sgz[i];
+            }
+        }
+        let mut ap = pool_gram;
+        for i in 0..p {
+            ap[i * p + i] += cfg.ridge * nw.max(1.0);
+        }
+        let mut theta_pool = gz;
+        if nw > 1.0 && cholesky_in_place(&mut ap[..p * p], p) {
+            cholesky_solve(&ap[..p * p], p, &mut theta_pool[..p]);
+            for v in pool_gram[..p * p].iter_mut() {
+                *v *= tau / nw;
+            }
+            // The level stays each class's own: the penalty is minimised over a shift of the
+            // pooled curve's constant (the last coefficient), which projects it out of S.
+            let e = p - 1;
+            let see = pool_gram[e * p + e];
+            if see > 0.0 {
+                let col: Vec<f64> = (0..p).map(|r| pool_gram[r * p + e]).collect();
+                for r in 0..p {
+                    for c in 0..p {
+                        pool_gram[r * p + c] -= col[r] * col[c] / see;
+                    }
+                }
+            }
+            for r in 0..p {
+                pool_prior[r] = (0..p).map(|c| pool_gram[r * p + c] * theta_pool[c]).sum();
+            }
+        } else {
+            pool_gram = [0.0; 64];
+        }
+    }
     for j in 0..k {
         let (sw, swq, sx, sxx, sgg, sgz, szz) = st.class(j);
         let nk = sw + WEIGHT_EPS;
@@ -957,16 +1011,24 @@ fn m_step(
         for i in 0..p {
             a[i * p + i] += lam;
         }
+        let mut sgz_pooled = [0.0; 8];
+        for i in 0..p * p {
+            a[i] += pool_gram[i];
+        }
+        for i in 0..p {
+            sgz_pooled[i] = sgz[i] + pool_prior[i];
+        }
+        let sgz_fit = &sgz_pooled[..p];
         let theta = &mut params.theta[j * p..(j + 1) * p];
         if cfg.nonneg {
-            let x = nnls_gram(a, sgz, p, 50 * p).ok_or(LearnError::DegenerateClass {
+            let x = nnls_gram(a, sgz_fit, p, 50 * p).ok_or(LearnError::DegenerateClass {
                 class: j,
                 weight: nks,
             })?;
             theta.copy_from_slice(&x);
         } else {
             let b = &mut b[..p];
-            b.copy_from_slice(sgz);
+            b.copy_from_slice(sgz_fit);
             if !cholesky_in_place(a, p) {
                 return Err(LearnError::DegenerateClass {
                     class: j,

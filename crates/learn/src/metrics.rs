@@ -68,21 +68,32 @@ pub fn hungarian(cost: &[f64], n: usize) -> Vec<usize> {
 }
 
 /// Classification error (%) after the best one-to-one matching of predicted classes to true
-/// labels; classes are indices below `n_classes` (the larger of the two label counts).
+/// labels; labels may be any values (they are renumbered densely first, so a stray label such
+/// as `usize::MAX` costs neither an overflow nor a huge matrix); `n_classes` is kept for
+/// callers and does not change the result (unused classes match nothing).
 pub fn matched_class_error_pct(truth: &[usize], predicted: &[usize], n_classes: usize) -> f64 {
+    let _ = n_classes;
     let n = truth.len().min(predicted.len());
     if n == 0 {
         return 0.0;
     }
-    let k = truth
-        .iter()
-        .chain(predicted)
-        .map(|v| v + 1)
-        .max()
-        .unwrap_or(1)
-        .max(n_classes);
+    let (truth, predicted) = (&truth[..n], &predicted[..n]);
+    let dense = |v: &[usize]| -> (Vec<usize>, usize) {
+        let mut ids = std::collections::BTreeMap::new();
+        let out = v
+            .iter()
+            .map(|x| {
+                let next = ids.len();
+                *ids.entry(*x).or_insert(next)
+            })
+            .collect();
+        (out, ids.len())
+    };
+    let (t_ids, kt) = dense(truth);
+    let (p_ids, kp) = dense(predicted);
+    let k = kt.max(kp).max(1);
     let mut conf = vec![0.0; k * k];
-    for (t, p) in truth.iter().zip(predicted) {
+    for (t, p) in t_ids.iter().zip(&p_ids) {
         conf[t * k + p] += 1.0;
     }
     let cost: Vec<f64> = conf.iter().map(|c| -c).collect();
@@ -176,6 +187,56 @@ mod tests {
         let e = matched_class_error_pct(&truth, &pred, 3);
         assert!((e - 100.0 / 7.0).abs() < 1e-12);
         assert!((class_error_pct(&truth, &pred) - 100.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn matched_error_takes_any_label_values() {
+        // Stray labels (a failed prediction marked usize::MAX, a corrupt class of 1e9) neither
+        // overflow nor allocate a matrix of their size; the error is that of the dense labels.
+        let truth = [0, 0, 1, 1_000_000_000, usize::MAX];
+        let pred = [usize::MAX, usize::MAX, 7, 7, 3];
+        let e = matched_class_error_pct(&truth, &pred, 2);
+        // best matching: 0 -> MAX (2 right), 1 or 1e9 -> 7 (1 right), MAX -> 3 (1 right)
+        assert!((e - 20.0).abs() < 1e-12, "{e}");
+        let dense = matched_class_error_pct(&[0, 0, 1, 2, 3], &[0, 0, 1, 1, 2], 4);
+        assert!((e - dense).abs() < 1e-12);
+        assert_eq!(
+            matched_class_error_pct(&[usize::MAX], &[usize::MAX], usize::MAX),
+            0.0
+        );
+        assert_eq!(matched_class_error_pct(&[], &[1], 3), 0.0);
+        assert_eq!(class_error_pct(&[usize::MAX, 1], &[usize::MAX, 2]), 50.0);
+    }
+
+    #[test]
+    fn matched_error_equals_the_padded_confusion_matrix_form() {
+        // The former form: a confusion matrix of side max(label + 1, n_classes).
+        fn padded(truth: &[usize], pred: &[usize], n_classes: usize) -> f64 {
+            let n = truth.len().min(pred.len());
+            let k = truth.iter().chain(pred).map(|v| v + 1).max().unwrap_or(1);
+            let k = k.max(n_classes);
+            let mut conf = vec![0.0; k * k];
+            for (t, p) in truth.iter().zip(pred) {
+                conf[t * k + p] += 1.0;
+            }
+            let cost: Vec<f64> = conf.iter().map(|c| -c).collect();
+            let a = hungarian(&cost, k);
+            100.0 * (1.0 - (0..k).map(|t| conf[t * k + a[t]]).sum::<f64>() / n as f64)
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for trial in 0..300 {
+            let n = 1 + trial % 40;
+            let kt = 1 + trial % 5;
+            let kp = 1 + trial % 7;
+            let truth: Vec<usize> = (0..n).map(|_| rng.gen_range(0..kt)).collect();
+            let pred: Vec<usize> = (0..n).map(|_| rng.gen_range(0..kp)).collect();
+            let k = kt.max(kp) + trial % 3;
+            let (a, b) = (
+                matched_class_error_pct(&truth, &pred, k),
+                padded(&truth, &pred, k),
+            );
+            assert!((a - b).abs() < 1e-9, "trial {trial}: {a} vs {b}");
+        }
     }
 
     #[test]

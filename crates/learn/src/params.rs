@@ -138,6 +138,10 @@ pub struct SlipEmParams {
     pub nonneg: bool,
     /// Relative ridge of the slip least squares, times max(N_j, 1) (default 1e-6).
     pub ridge: f64,
+    /// Partial pooling of the slip curves (samples): each class's curve is fit as if it also had
+    /// this many samples lying on the curve of all classes pooled, spread over the pooled slopes
+    /// (default 0: the paper's independent curves).
+    pub curve_pool_samples: f64,
     /// Added to the diagonal of every feature covariance (default 1e-6).
     pub cov_reg: f64,
     /// Floor of every slip residual variance (%^2, default 1e-2).
@@ -175,6 +179,7 @@ impl Default for SlipEmParams {
             seed: 0,
             nonneg: false,
             ridge: 1e-6,
+            curve_pool_samples: 0.0,
             cov_reg: 1e-6,
             var_floor_pct2: 1e-2,
             outlier: true,
@@ -227,6 +232,8 @@ impl SlipEmParams {
         nonneg: bool,
         /// Sets the relative slip ridge.
         ridge: f64,
+        /// Sets the partial pooling of the slip curves (samples).
+        curve_pool_samples: f64,
         /// Sets the covariance regulariser.
         cov_reg: f64,
         /// Sets the slip variance floor (%^2).
@@ -293,6 +300,13 @@ impl SlipEmParams {
         }
         if !(self.ridge.is_finite() && self.ridge >= 0.0) {
             return range("ridge", self.ridge.to_string(), "finite and >= 0");
+        }
+        if !(self.curve_pool_samples.is_finite() && self.curve_pool_samples >= 0.0) {
+            return range(
+                "curve_pool_samples",
+                self.curve_pool_samples.to_string(),
+                "finite and >= 0",
+            );
         }
         if !(self.cov_reg.is_finite() && self.cov_reg > 0.0) {
             return range("cov_reg", self.cov_reg.to_string(), "finite and > 0");
@@ -411,6 +425,14 @@ mod tests {
     #[test]
     fn test_invalid_ridge() {
         rejects(SlipEm::params(3).ridge(-1.0), "ridge");
+        rejects(
+            SlipEm::params(3).curve_pool_samples(f64::NAN),
+            "curve_pool_samples",
+        );
+        rejects(
+            SlipEm::params(3).curve_pool_samples(-1.0),
+            "curve_pool_samples",
+        );
     }
     #[test]
     fn test_invalid_cov_reg() {

@@ -79,12 +79,15 @@ macro_rules! any_msg_types {
                     if type_name == <$ty as RosMessage>::TYPE_NAME {
                         return slipmap_msgs::decode_cdr::<$ty>(bytes)
                             .map(AnyMsg::$variant)
-                            .map_err(|e| NodeError::Pipeline(format!("decoding {type_name}: {e}")));
+                            .map_err(|source| NodeError::Decode {
+                                type_name: type_name.to_string(),
+                                source,
+                            });
                     }
                 )*
-                Err(NodeError::Pipeline(format!(
-                    "type {type_name} is not one the node publishes or subscribes to"
-                )))
+                Err(NodeError::UnsupportedType {
+                    type_name: type_name.to_string(),
+                })
             }
 
             /// True when `type_name` is one of the types this enum carries.

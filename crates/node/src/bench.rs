@@ -93,10 +93,16 @@ pub fn costmap_memory_run(
                     message_type_name(OccupancyGrid::TYPE_NAME)?,
                     &qos_latched(),
                 )
-                .map_err(|e| NodeError::Dds(e.to_string()))?;
+                .map_err(|e| NodeError::DdsCall {
+                    what: format!("topic {topic}"),
+                    source: e.into(),
+                })?;
             plain = Some(
                 node.create_publisher::<OccupancyGrid>(&t, Some(qos_latched()))
-                    .map_err(|e| NodeError::Dds(e.to_string()))?,
+                    .map_err(|e| NodeError::DdsCall {
+                        what: format!("publisher {topic}"),
+                        source: e.into(),
+                    })?,
             );
         }
     }

@@ -255,9 +255,9 @@ impl NodeConfig {
             }
             params
                 .set(pname, &param_text(value))
-                .map_err(|e| NodeError::Param {
+                .map_err(|source| NodeError::PipelineParam {
                     name: pname.clone(),
-                    why: e.to_string(),
+                    source,
                 })?;
         }
         let declared_pipeline: Vec<(String, ParameterValue)> = params
@@ -275,9 +275,9 @@ impl NodeConfig {
         settings.diagnostics_topic = remapper.resolve(&settings.diagnostics_topic)?;
         // Checked after resolution: a relative topic name (`cm`) is valid ROS 2 and becomes
         // absolute (`/ns/cm`) only here.
-        params.check().map_err(|e| NodeError::Param {
+        params.check().map_err(|source| NodeError::PipelineParam {
             name: "params".into(),
-            why: e.to_string(),
+            source,
         })?;
         let dds = DdsConfig {
             domain_id: env.domain_id,

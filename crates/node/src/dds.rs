@@ -70,10 +70,14 @@ impl DdsConfig {
         if self.localhost_only {
             builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
         }
-        let dp = builder.build().map_err(|e| {
-            NodeError::Dds(format!("participant on domain {}: {e}", self.domain_id))
+        let dp = builder.build().map_err(|e| NodeError::DdsCall {
+            what: format!("participant on domain {}", self.domain_id),
+            source: e.into(),
         })?;
-        Context::from_domain_participant(dp).map_err(|e| NodeError::Dds(format!("context: {e}")))
+        Context::from_domain_participant(dp).map_err(|e| NodeError::DdsCall {
+            what: "context".into(),
+            source: e.into(),
+        })
     }
 }
 
@@ -111,10 +115,14 @@ pub fn start_node(
         .map_err(|e| NodeError::Dds(format!("node name {namespace}/{name}: {e:?}")))?;
     let mut node = context
         .new_node(node_name, options)
-        .map_err(|e| NodeError::Dds(format!("node {name}: {e}")))?;
-    let spinner = node
-        .spinner()
-        .map_err(|e| NodeError::Dds(format!("spinner: {e}")))?;
+        .map_err(|e| NodeError::DdsCall {
+            what: format!("node {name}"),
+            source: e.into(),
+        })?;
+    let spinner = node.spinner().map_err(|e| NodeError::DdsCall {
+        what: "spinner".into(),
+        source: e.into(),
+    })?;
     thread::Builder::new()
         .name("ros2-spinner".into())
         .spawn(move || {
@@ -122,7 +130,10 @@ pub fn start_node(
                 tracing::error!("ROS 2 spinner stopped: {e}");
             }
         })
-        .map_err(|e| NodeError::Dds(format!("spinner thread: {e}")))?;
+        .map_err(|e| NodeError::DdsCall {
+            what: "spinner thread".into(),
+            source: e.into(),
+        })?;
     Ok(node)
 }
 
@@ -233,10 +244,16 @@ impl<M: Serialize + Clone> BoundedPublisher<M> {
                 &dds_qos,
                 rustdds::TopicKind::NoKey,
             )
-            .map_err(|e| NodeError::Dds(format!("topic {topic}: {e}")))?;
-        let publisher = node
-            .create_publisher::<M>(&t, Some(qos))
-            .map_err(|e| NodeError::Dds(format!("publisher {topic}: {e}")))?;
+            .map_err(|e| NodeError::DdsCall {
+                what: format!("topic {topic}"),
+                source: e.into(),
+            })?;
+        let publisher =
+            node.create_publisher::<M>(&t, Some(qos))
+                .map_err(|e| NodeError::DdsCall {
+                    what: format!("publisher {topic}"),
+                    source: e.into(),
+                })?;
         Ok(BoundedPublisher {
             publisher,
             topic: topic.to_string(),

@@ -6,13 +6,14 @@ pub enum NodeError {
     /// The ROS 2 command line (`--ros-args ...`) is malformed.
     #[error("ROS 2 command line: {0}")]
     RosArgs(String),
-    /// A parameter file could not be parsed.
-    #[error("parameter file {path}: {why}")]
+    /// A parameter file could not be parsed (what is wrong is the source).
+    #[error("parameter file {path}")]
     ParamsFile {
         /// The file.
         path: String,
         /// What is wrong in it.
-        why: String,
+        #[source]
+        source: crate::params_file::ParamsFileError,
     },
     /// A parameter has a wrong type or value.
     #[error("parameter `{name}`: {why}")]
@@ -21,6 +22,15 @@ pub enum NodeError {
         name: String,
         /// The rule it breaks (and what to try).
         why: String,
+    },
+    /// The pipeline refused a parameter (its error is the source).
+    #[error("parameter `{name}`")]
+    PipelineParam {
+        /// Parameter name (`params` for the whole set).
+        name: String,
+        /// The pipeline's error.
+        #[source]
+        source: slipmap_pipeline::PipelineError,
     },
     /// An environment variable has a value ROS 2 does not accept.
     #[error("environment variable {name}={value}: {why}")]
@@ -37,6 +47,17 @@ pub enum NodeError {
         "DDS: {0} (on one host at most 12 participants share a domain; try another ROS_DOMAIN_ID)"
     )]
     Dds(String),
+    /// A DDS call failed (the DDS error is the source).
+    #[error(
+        "DDS: {what} (on one host at most 12 participants share a domain; try another ROS_DOMAIN_ID)"
+    )]
+    DdsCall {
+        /// What was being created.
+        what: String,
+        /// The DDS error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
+    },
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {
@@ -46,12 +67,47 @@ pub enum NodeError {
         source: std::io::Error,
     },
     /// The SIGINT/SIGTERM handler could not be installed (e.g. installed twice).
-    #[error("stop-signal handler: {0}")]
-    Signal(String),
-    /// The slip-learning pipeline refused an input or a command.
-    #[error("pipeline: {0}")]
-    Pipeline(String),
+    #[error("stop-signal handler")]
+    Signal(#[source] ctrlc::Error),
+    /// The slip-learning pipeline failed (its error is the source).
+    #[error("pipeline")]
+    Pipeline(#[from] slipmap_pipeline::PipelineError),
+    /// A message could not be decoded.
+    #[error("decoding {type_name}")]
+    Decode {
+        /// Its ROS 2 type.
+        type_name: String,
+        /// The CDR error.
+        #[source]
+        source: slipmap_msgs::MsgError,
+    },
+    /// A message type the node neither publishes nor subscribes to.
+    #[error("type {type_name} is not one the node publishes or subscribes to")]
+    UnsupportedType {
+        /// The ROS 2 type.
+        type_name: String,
+    },
 }
 
 /// Result with [`NodeError`].
 pub type Result<T> = std::result::Result<T, NodeError>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_pipeline_error_keeps_its_causes_in_the_node_error() {
+        let io = std::io::Error::new(std::io::ErrorKind::PermissionDenied, "denied");
+        let e = NodeError::from(slipmap_pipeline::PipelineError::File {
+            path: "/data/samples".into(),
+            source: io,
+        });
+        let inner = std::error::Error::source(&e).expect("the pipeline error is kept");
+        assert!(std::error::Error::source(inner).is_some());
+        assert_eq!(
+            format!("{:#}", anyhow::Error::from(e)),
+            "pipeline: /data/samples: denied"
+        );
+    }
+}

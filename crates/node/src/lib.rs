@@ -8,6 +8,7 @@ pub mod bench;
 pub mod config;
 pub mod dds;
 pub mod error;
+pub mod logging;
 pub mod params_file;
 pub mod play;
 pub mod ros_args;
@@ -47,6 +48,6 @@ pub fn stop_on_signals(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> R
             std::process::exit(130);
         }
     })
-    .map_err(|e| NodeError::Signal(e.to_string()))
+    .map_err(NodeError::Signal)
 }
 pub use ros2_client;

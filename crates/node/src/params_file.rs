@@ -16,23 +16,40 @@ pub fn load_params_file(path: &Path, fqn: &str) -> Result<Vec<(String, Parameter
         path: path.display().to_string(),
         source,
     })?;
-    parse_params_yaml(&text, fqn).map_err(|why| NodeError::ParamsFile {
+    parse_params_yaml(&text, fqn).map_err(|source| NodeError::ParamsFile {
         path: path.display().to_string(),
-        why,
+        source,
     })
+}
+
+/// What is wrong in a parameter file.
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsFileError {
+    /// The text is not YAML (the parser error is the source).
+    #[error("not valid YAML")]
+    Yaml(#[from] serde_yaml::Error),
+    /// YAML, but not the ROS 2 parameter-file layout.
+    #[error("{0}")]
+    Layout(String),
 }
 
 /// Parses parameter-file text for the node `fqn`; see [`load_params_file`].
 pub fn parse_params_yaml(
     text: &str,
     fqn: &str,
-) -> std::result::Result<Vec<(String, ParameterValue)>, String> {
-    let doc: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| e.to_string())?;
+) -> std::result::Result<Vec<(String, ParameterValue)>, ParamsFileError> {
+    let doc: serde_yaml::Value = serde_yaml::from_str(text)?;
     let mut out = Vec::new();
     match &doc {
         serde_yaml::Value::Null => {}
-        serde_yaml::Value::Mapping(_) => walk_nodes(&doc, "", fqn, &mut out)?,
-        _ => return Err("top level must be a mapping of node names".into()),
+        serde_yaml::Value::Mapping(_) => {
+            walk_nodes(&doc, "", fqn, &mut out).map_err(ParamsFileError::Layout)?
+        }
+        _ => {
+            return Err(ParamsFileError::Layout(
+                "top level must be a mapping of node names".into(),
+            ))
+        }
     }
     Ok(out)
 }
@@ -206,6 +223,29 @@ robot1:
             parse_params_yaml("slipmap:\n  ros__parameters:\n    a: [1, x]\n", "/slipmap").is_err()
         );
         assert_eq!(parse_params_yaml("", "/slipmap").unwrap(), vec![]);
+    }
+
+    #[test]
+    fn a_bad_params_file_keeps_its_causes() {
+        use std::error::Error;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.yaml");
+        std::fs::write(&path, "slipmap:\n  ros__parameters: [\n").unwrap();
+        let e = load_params_file(&path, "/slipmap").unwrap_err();
+        assert!(matches!(e, NodeError::ParamsFile { .. }), "{e:?}");
+        let inner = e.source().expect("the parse error is kept");
+        assert!(inner.downcast_ref::<ParamsFileError>().is_some());
+        let yaml = inner.source().expect("the YAML error is kept");
+        assert!(yaml.downcast_ref::<serde_yaml::Error>().is_some());
+        let chain = format!("{:#}", anyhow::Error::from(e));
+        assert!(chain.starts_with("parameter file "), "{chain}");
+        assert!(chain.contains(": not valid YAML: "), "{chain}");
+        assert!(chain.contains("line "), "{chain}");
+        // a layout error has no deeper cause
+        std::fs::write(&path, "- a\n").unwrap();
+        let e = load_params_file(&path, "/slipmap").unwrap_err();
+        let inner = e.source().expect("the layout error is kept");
+        assert!(inner.source().is_none());
         let missing = load_params_file(Path::new("/nonexistent/p.yaml"), "/slipmap");
         assert!(matches!(missing, Err(NodeError::Io { .. })));
     }

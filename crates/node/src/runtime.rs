@@ -31,6 +31,7 @@ use crate::dds::{
     BoundedPublisher,
 };
 use crate::error::{NodeError, Result};
+use slipmap_pipeline::refit::error_chain;
 
 /// Which pipeline input a subscription feeds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -75,7 +76,7 @@ fn take<M: 'static + serde::de::DeserializeOwned>(
     match s.take() {
         Ok(Some((m, _info))) => Some(Ok(m)),
         Ok(None) => None,
-        Err(e) => Some(Err(e.to_string())),
+        Err(e) => Some(Err(error_chain(&e))),
     }
 }
 
@@ -108,9 +109,15 @@ fn subscribe<M: 'static>(
 ) -> Result<Subscription<M>> {
     let t = node
         .create_topic(&ros_name(topic)?, message_type_name(type_name)?, &qos)
-        .map_err(|e| NodeError::Dds(format!("topic {topic}: {e}")))?;
+        .map_err(|e| NodeError::DdsCall {
+            what: format!("topic {topic}"),
+            source: e.into(),
+        })?;
     node.create_subscription::<M>(&t, Some(qos))
-        .map_err(|e| NodeError::Dds(format!("subscription {topic}: {e}")))
+        .map_err(|e| NodeError::DdsCall {
+            what: format!("subscription {topic}"),
+            source: e.into(),
+        })
 }
 
 fn make_inlets(node: &mut Node, cfg: &NodeConfig) -> Result<Vec<Inlet>> {
@@ -382,7 +389,10 @@ fn services(node: &mut Node, cfg: &NodeConfig) -> Result<Services> {
             qos.clone(),
             qos.clone(),
         )
-        .map_err(|e| NodeError::Dds(format!("service {resolved}: {e}")))
+        .map_err(|e| NodeError::DdsCall {
+            what: format!("service {resolved}"),
+            source: e.into(),
+        })
     };
     let save = mk(node, "save_model")?;
     let load = mk(node, "load_model")?;
@@ -396,7 +406,10 @@ fn services(node: &mut Node, cfg: &NodeConfig) -> Result<Services> {
             qos.clone(),
             qos,
         )
-        .map_err(|e| NodeError::Dds(format!("service {pause_name}: {e}")))?;
+        .map_err(|e| NodeError::DdsCall {
+            what: format!("service {pause_name}"),
+            source: e.into(),
+        })?;
     Ok(Services {
         save,
         load,
@@ -419,8 +432,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 /// shutdown is logged. Errors only at start-up; afterwards bad input is counted and logged.
 pub fn run(cfg: NodeConfig, stop: Arc<AtomicBool>) -> Result<()> {
     let data_dir = std::path::PathBuf::from(&cfg.params.data_dir);
-    let mut pipeline = Pipeline::new(cfg.params.clone(), &data_dir)
-        .map_err(|e| NodeError::Pipeline(e.to_string()))?;
+    let mut pipeline = Pipeline::new(cfg.params.clone(), &data_dir)?;
     let ctx = cfg.dds.context()?;
     let mut options = NodeOptions::new().enable_rosout(cfg.rosout);
     for (name, value) in &cfg.declared {
@@ -613,7 +625,7 @@ fn shutdown(node: &Node, mut pipeline: Pipeline, outlets: &mut Outlets, counters
             ),
             Err(e) => (
                 LogLevel::Error,
-                format!("model v{} NOT saved: {e}", st.model_version),
+                format!("model v{} NOT saved: {}", st.model_version, error_chain(&e)),
             ),
         }
     } else {
@@ -661,13 +673,13 @@ fn serve(
         let r = pipeline
             .save_model()
             .map(|p| format!("saved {}", p.display()))
-            .map_err(|e| e.to_string());
+            .map_err(|e| error_chain(&e));
         rosout!(*node, LogLevel::Info, "save_model: {r:?}");
         let _ = srv.save.send_response(id, trigger_reply(r));
         served = true;
     }
     if let Ok(Some((id, _req))) = srv.load.receive_request() {
-        let r = pipeline.load_model().map_err(|e| e.to_string());
+        let r = pipeline.load_model().map_err(|e| error_chain(&e));
         if let (Ok(version), Some(model)) = (&r, pipeline.model()) {
             let st = pipeline.status();
             let out = Output::model(
@@ -690,7 +702,7 @@ fn serve(
         let r = pipeline
             .reset()
             .map(|()| "samples, model and map cleared".to_string())
-            .map_err(|e| e.to_string());
+            .map_err(|e| error_chain(&e));
         rosout!(*node, LogLevel::Warn, "reset: {r:?}");
         let _ = srv.reset.send_response(id, trigger_reply(r));
         served = true;

@@ -287,3 +287,41 @@ fn buffer<T>(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn attitude_averages_the_imu_readings_around_the_frame() {
+        // 100 Hz readings of a body pitched 5 deg nose up and yawed 120 deg (the IMU's own yaw
+        // reference), each with +-0.3 deg of roll and pitch noise (alternating signs).
+        let mut sync = FrameSync::new(200);
+        let truth = UnitQuaternion::from_euler_angles(0.0, -5f64.to_radians(), 2.1);
+        for k in 0..100i64 {
+            let e = if k % 2 == 0 { 0.3f64 } else { -0.3 }.to_radians();
+            let q = truth * UnitQuaternion::from_euler_angles(e, -e, 0.0);
+            // Stored as -q half of the time: the same rotation.
+            let q = if k % 3 == 0 {
+                UnitQuaternion::new_unchecked(-q.into_inner())
+            } else {
+                q
+            };
+            let a = Attitude { world_from_body: q };
+            sync.imu.push(k * 10_000_000, a).unwrap();
+        }
+        let tol = 100_000_000;
+        let stamp = 500_000_000;
+        let got = sync.attitude_at(stamp, tol).unwrap();
+        assert!(
+            got.angle_to(&truth).to_degrees() < 0.05,
+            "{}",
+            got.angle_to(&truth).to_degrees()
+        );
+        // The nearest reading alone is 0.42 deg off.
+        let (_, near) = sync.imu.nearest(stamp, tol).unwrap();
+        assert!(near.world_from_body.angle_to(&truth).to_degrees() > 0.4);
+        // Nothing within the tolerance: no attitude (the caller falls back to the odometry's).
+        assert!(sync.attitude_at(5_000_000_000, tol).is_none());
+    }
+}

@@ -209,7 +209,8 @@ impl Picture {
     }
 
     /// Grey (luma) version shrunk `factor` times by box averaging (1 = full size), for stereo;
-    /// the size is rounded down to whole blocks.
+    /// the size is rounded down to whole blocks (an image smaller than the factor gives an
+    /// empty one: see [`Picture::try_to_gray_downsampled`] for an error instead).
     pub fn to_gray_downsampled(&self, factor: u32) -> GrayImage {
         let g = self.to_gray();
         let f = factor.max(1);
@@ -217,10 +218,13 @@ impl Picture {
             return g;
         }
         let (w, h) = (g.width() / f, g.height() / f);
+        let mut out = GrayImage::new(w, h);
+        if w == 0 || h == 0 {
+            return out;
+        }
         let src = g.as_raw();
         let sw = g.width() as usize;
         let (fu, n) = (f as usize, f * f);
-        let mut out = GrayImage::new(w, h);
         for (y, row) in out.as_mut().chunks_exact_mut(w as usize).enumerate() {
             for (x, px) in row.iter_mut().enumerate() {
                 let mut sum = 0u32;
@@ -235,6 +239,17 @@ impl Picture {
             }
         }
         out
+    }
+
+    /// Like [`Picture::to_gray_downsampled`], but an image narrower or shorter than `factor`
+    /// (nothing left after shrinking) is refused with [`DropReason::BadImageSize`].
+    pub fn try_to_gray_downsampled(&self, factor: u32) -> Result<GrayImage, DropReason> {
+        let (w, h) = self.size_px();
+        let f = factor.max(1);
+        if w / f == 0 || h / f == 0 {
+            return Err(DropReason::BadImageSize);
+        }
+        Ok(self.to_gray_downsampled(f))
     }
 
     /// Grey (luma) version for stereo matching.
@@ -563,6 +578,37 @@ mod tests {
         assert_eq!(d.as_raw(), &vec![30, 50]);
         let d4 = pic.to_gray_downsampled(4);
         assert_eq!(d4.dimensions(), (1, 0));
+        assert_eq!(
+            pic.try_to_gray_downsampled(4).unwrap_err(),
+            DropReason::BadImageSize
+        );
+        assert_eq!(pic.try_to_gray_downsampled(2).unwrap(), d);
+    }
+
+    #[test]
+    fn images_smaller_than_the_downsampling_factor_are_refused_not_a_panic() {
+        // 1 px wide (and 1 px high) at factors 2 and 4: nothing left after shrinking.
+        for (w, h) in [(1, 8), (8, 1), (1, 1), (3, 9)] {
+            let grey = Picture::Gray(GrayImage::from_pixel(w, h, image::Luma([7])));
+            let rgb = Picture::Rgb(RgbImage::from_pixel(w, h, image::Rgb([1, 2, 3])));
+            for pic in [&grey, &rgb] {
+                for f in [2, 4] {
+                    let small = w < f || h < f;
+                    let d = pic.to_gray_downsampled(f);
+                    assert_eq!(d.dimensions(), (w / f, h / f), "{w}x{h} at {f}");
+                    match pic.try_to_gray_downsampled(f) {
+                        Err(e) => {
+                            assert!(small, "{w}x{h} at {f}");
+                            assert_eq!(e, DropReason::BadImageSize);
+                        }
+                        Ok(g) => {
+                            assert!(!small, "{w}x{h} at {f}");
+                            assert_eq!(g, d);
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -16,6 +16,7 @@ pub mod persist;
 pub mod pipeline;
 mod prediction;
 pub mod raster;
+pub mod refit;
 pub mod sample;
 mod state;
 pub mod sync;

@@ -128,6 +128,10 @@ pub struct Params {
     pub curve_slope_scale_deg: f64,
     /// Ridge of the slip-curve least squares, relative, times the class's sample count.
     pub curve_ridge: f64,
+    /// Partial pooling of the slip curves (samples): each class's curve is fit as if it also
+    /// had this many samples on the shape of all classes pooled, keeping its own level (0: the
+    /// paper's independent curves).
+    pub curve_pool_samples: f64,
     /// Seed of every random number generator in the pipeline.
     pub seed: i64,
     /// Least samples before the first training.
@@ -209,6 +213,7 @@ impl Default for Params {
             curve_slope_offset_deg: 25.0,
             curve_slope_scale_deg: 45.0,
             curve_ridge: 1e-6,
+            curve_pool_samples: 10.0,
             seed: 7,
             min_train_samples: 20,
             retrain_every_samples: 20,
@@ -415,6 +420,12 @@ impl Params {
             self.curve_ridge.is_finite() && self.curve_ridge >= 0.0,
             "curve_ridge",
             self.curve_ridge,
+            "finite and >= 0",
+        )?;
+        range(
+            self.curve_pool_samples.is_finite() && self.curve_pool_samples >= 0.0,
+            "curve_pool_samples",
+            self.curve_pool_samples,
             "finite and >= 0",
         )?;
         range(

@@ -4,9 +4,11 @@
 //!
 //! `features: auto` (the default) resolves at the first image: `ground_colour` for colour
 //! encodings, `ground` for grey ones. Ground features and `rg` need no fit and are computed
-//! from the ground-rectified cell (ground) or the image crop (rg); the texton featurizer is fit
-//! once, in the message path, on the first `featurizer_fit_patches` banked crops, then saved as
-//! `data_dir/featurizer.json`.
+//! from the ground-rectified cell (ground) or the image crop (rg); the texton featurizer is first
+//! fit in the message path on the first `featurizer_fit_patches` banked crops, then re-fit on the
+//! trainer thread as the sample log grows ([`crate::refit`], which also stores each texton
+//! sample's crop and the featurizer versions in `data_dir`). Texton cells keep their crop so a
+//! refit can re-embed them.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -15,14 +17,15 @@ use image::{GrayImage, RgbImage};
 use nalgebra::Point2;
 use slipmap_geometry::grid::{CellIdx, CellMap};
 use slipmap_geometry::patch::{cell_patch, BestPatch, PatchObservation, PatchParams, PixelBox};
-use slipmap_vision::{FeatureKind, Featurizer, FeaturizerParams, PatchRef};
+use slipmap_vision::{FeatureKind, Featurizer, PatchRef};
 
-use crate::error::{PipelineError, Result};
+use crate::error::Result;
 use crate::input::{DropReason, ImageFrame, Picture};
 pub use crate::lookahead::picture_ref;
 use crate::lookahead::{self, CellView, ViewFrame};
 use crate::params::Params;
-use crate::persist;
+use crate::refit::{self, RefitOutput, RefitPlan, TextonRefit};
+use crate::sample::Sample;
 use crate::state::{CellInfo, Drops, FramePose, PatchInfo};
 
 /// The featurizer (once fit) and the crops banked to fit it.
@@ -34,6 +37,8 @@ pub(crate) struct Appearance {
     kind: Option<FeatureKind>,
     /// Texton crops collected for the featurizer fit.
     bank: Vec<Arc<Picture>>,
+    /// Refit state (`texton` only; `None` for the fixed kinds, which store nothing).
+    refit: Option<TextonRefit>,
 }
 
 impl Appearance {
@@ -42,10 +47,12 @@ impl Appearance {
     pub fn new(params: &Params) -> Self {
         let kind = params.features.parse::<FeatureKind>().ok();
         let featurizer = kind.and_then(|k| Featurizer::fixed(k).ok()).map(Arc::new);
+        let refit = (kind == Some(FeatureKind::Texton)).then(TextonRefit::default);
         Self {
             featurizer,
             kind,
             bank: Vec::new(),
+            refit,
         }
     }
 
@@ -79,25 +86,90 @@ impl Appearance {
         )
     }
 
-    /// Reloads a texton featurizer saved by an earlier run (`data_dir/featurizer.json`), if any.
-    pub fn load(&mut self, params: &Params, data_dir: &Path) -> Result<()> {
-        if params.features != "texton" {
-            return Ok(());
+    /// Reloads the texton featurizer of an earlier run and recomputes the reloaded texton
+    /// samples' features from their stored patches ([`TextonRefit::load`]); a no-op otherwise.
+    pub fn load(&mut self, data_dir: &Path, samples: &mut [Sample], drops: &mut Drops) {
+        if let Some(r) = self.refit.as_mut() {
+            if let Some(f) = r.load(data_dir, samples, drops) {
+                self.featurizer = Some(Arc::new(f));
+            }
         }
-        let path = data_dir.join("featurizer.json");
-        if !path.exists() {
-            return Ok(());
+    }
+
+    /// The crop of a cell's training patch a texton sample stores (`None` for the other kinds).
+    pub fn sample_crop(&self, cells: &CellMap<CellInfo>, c: CellIdx) -> Option<Arc<Picture>> {
+        self.refit.as_ref()?;
+        cells.get(c)?.patch.best()?.1.crop.clone()
+    }
+
+    /// Stores a new texton sample's crop (`data_dir/patches`); a no-op for the other kinds.
+    pub fn on_sample(
+        &mut self,
+        data_dir: &Path,
+        s: &Sample,
+        crop: Option<&Picture>,
+        drops: &mut Drops,
+    ) {
+        match (self.refit.as_mut(), crop) {
+            (Some(r), Some(crop)) => r.store(data_dir, s, crop, drops),
+            (Some(_), None) => drops.add_named("patch_missing", 1),
+            _ => {}
         }
-        let text = std::fs::read_to_string(&path).map_err(|e| PipelineError::Io {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
-        let f: Featurizer = serde_json::from_str(&text).map_err(|e| PipelineError::Model {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
-        self.featurizer = Some(Arc::new(f));
-        Ok(())
+    }
+
+    /// A texton refit plan when the refit rule says so ([`crate::refit::refit_due`]).
+    pub fn refit_plan(
+        &self,
+        data_dir: &Path,
+        samples: &[Sample],
+        cells: &CellMap<CellInfo>,
+        params: &Params,
+    ) -> Option<RefitPlan> {
+        self.refit
+            .as_ref()?
+            .plan(data_dir, samples, cells, params.seed as u64)
+    }
+
+    /// The refit plan was submitted to the trainer.
+    pub fn refit_submitted(&mut self) {
+        if let Some(r) = self.refit.as_mut() {
+            r.submitted();
+        }
+    }
+
+    /// Swaps in a refit taken with its model: featurizer, samples' and cells' features.
+    pub fn install_refit(
+        &mut self,
+        out: RefitOutput,
+        samples: &mut [Sample],
+        cells: &mut CellMap<CellInfo>,
+        params: &Params,
+        drops: &mut Drops,
+    ) {
+        if let Some(r) = self.refit.as_mut() {
+            let f = r.install(out, samples, cells, params.patch_best_range_m, drops);
+            self.featurizer = Some(f);
+        }
+    }
+
+    /// Re-embeds a few samples made during a refit job with the new featurizer.
+    pub fn catch_up_samples(&mut self, data_dir: &Path, samples: &mut [Sample], drops: &mut Drops) {
+        if let (Some(r), Some(f)) = (self.refit.as_mut(), self.featurizer.as_ref()) {
+            r.catch_up_samples(data_dir, f, samples, drops);
+        }
+    }
+
+    /// Training may start: the featurizer exists and no sample awaits re-embedding.
+    pub fn ready_for_training(&self) -> bool {
+        self.featurizer.is_some() && !self.refit.as_ref().is_some_and(TextonRefit::samples_stale)
+    }
+
+    /// Forgets the stored texton patches (`~/reset`); a no-op for the other kinds.
+    pub fn clear_samples(&mut self, data_dir: &Path) -> Result<()> {
+        match self.refit.as_mut() {
+            Some(r) => r.clear(data_dir),
+            None => Ok(()),
+        }
     }
 
     /// Offers every cell with a plane within reach of the robot the patch this frame sees of it
@@ -295,7 +367,9 @@ impl Appearance {
                         Ok(v) if v.iter().all(|x| x.is_finite()) => p.features = Some(v),
                         _ => failed = true,
                     }
-                    p.crop = None;
+                    if self.refit.is_none() {
+                        p.crop = None; // texton keeps it for the sample's patch and refits
+                    }
                 }
                 None if !p.banked => {
                     p.banked = true;
@@ -319,33 +393,37 @@ impl Appearance {
     }
 
     /// Fits the texton featurizer once enough patches are banked, saves it, then computes the
-    /// pending features of every cell; a failed fit keeps the newer half of the bank.
+    /// pending features of every cell; a failed fit keeps the newer half of the bank. After a
+    /// refit, re-embeds a few stale cells and samples per frame.
     pub fn maybe_fit(
         &mut self,
         cells: &mut CellMap<CellInfo>,
+        samples: &mut [Sample],
         params: &Params,
         data_dir: &Path,
         drops: &mut Drops,
     ) {
-        if self.featurizer.is_some() || self.bank.len() < params.featurizer_fit_patches as usize {
+        if self.featurizer.is_some() {
+            let stale = self.refit.as_mut().map(TextonRefit::take_stale_cells);
+            for c in stale.unwrap_or_default() {
+                self.ensure_features(cells, c, params, drops);
+            }
+            self.catch_up_samples(data_dir, samples, drops);
             return;
         }
-        let mut fp = FeaturizerParams::new(FeatureKind::Texton);
-        fp.texton.seed = params.seed as u64;
+        if self.bank.len() < params.featurizer_fit_patches as usize {
+            return;
+        }
+        let fp = refit::texton_params(params.seed as u64);
         let refs: Vec<PatchRef<'_>> = self.bank.iter().map(|p| picture_ref(p)).collect();
         match fp.fit(&refs) {
             Ok(f) => {
                 tracing::info!(n = refs.len(), dim = f.dim(), "texton featurizer fit");
-                match serde_json::to_string(&f) {
-                    Ok(text) => {
-                        if let Err(e) =
-                            persist::write_atomic(&data_dir.join("featurizer.json"), &text)
-                        {
-                            tracing::error!("featurizer not saved: {e}");
-                        }
-                    }
-                    Err(e) => tracing::error!("featurizer not saved: {e}"),
-                }
+                let n = refs.len();
+                let f = match self.refit.as_mut() {
+                    Some(r) => r.first_fit(data_dir, f, n),
+                    None => f,
+                };
                 self.featurizer = Some(Arc::new(f));
                 self.bank.clear();
                 let keys: Vec<CellIdx> = cells.iter().map(|(k, _)| *k).collect();

@@ -10,6 +10,9 @@
 //!   segment, so no file is ever rewritten.
 //! - `models/model-NNNNNN.json`: versioned model snapshots, each written to a temporary file,
 //!   synced and renamed, so a snapshot is either complete or absent.
+//! - `patches/sample-NNNNNNNN.patch` (texton features only): the image crop each sample's
+//!   features came from ([`write_patch`], [`read_patch`]), so a featurizer refit can re-embed
+//!   every stored sample ([`crate::refit`]); `featurizer/` holds the featurizer versions.
 //!
 //! This writes MCAP with the `mcap` crate directly (a local adapter) because the log needs a
 //! flush per message and a reader that tolerates truncation.
@@ -24,23 +27,27 @@ use slipmap_geometry::grid::CellIdx;
 use slipmap_msgs::slipmap_msgs::SlipSample;
 use slipmap_msgs::RosMessage;
 
-use crate::error::{PipelineError, Result};
+use crate::error::{BoxError, PipelineError, Result};
+pub use crate::refit::store::{
+    clear_patches, decode_patch, encode_patch, patch_path, read_patch, write_patch, PatchFileError,
+    PATCH_DIR,
+};
 use crate::sample::Sample;
 
 /// Topic of the samples inside the sample log.
 pub const SAMPLE_LOG_TOPIC: &str = "/slipmap/samples";
 
-fn io_err(path: &Path, e: impl std::fmt::Display) -> PipelineError {
-    PipelineError::Io {
+fn io_err(path: &Path, source: std::io::Error) -> PipelineError {
+    PipelineError::File {
         path: path.display().to_string(),
-        reason: e.to_string(),
+        source,
     }
 }
 
-fn log_err(path: &Path, e: impl std::fmt::Display) -> PipelineError {
-    PipelineError::SampleLog {
+fn log_err(path: &Path, source: impl Into<BoxError>) -> PipelineError {
+    PipelineError::Log {
         path: path.display().to_string(),
-        reason: e.to_string(),
+        source: source.into(),
     }
 }
 
@@ -77,7 +84,7 @@ pub fn read_sample_file(path: &Path) -> Result<(Vec<SlipSample>, bool)> {
     }
     let stream = match mcap::MessageStream::new(&bytes) {
         Ok(s) => s,
-        Err(e) => return Err(log_err(path, format!("not an MCAP file: {e}"))),
+        Err(e) => return Err(log_err(path, e)),
     };
     let mut complete = true;
     for msg in stream {
@@ -241,21 +248,29 @@ impl SampleLog {
 impl Drop for SampleLog {
     fn drop(&mut self) {
         if let Err(e) = self.close() {
-            tracing::warn!("closing the sample log: {e}");
+            tracing::warn!("closing the sample log: {}", crate::refit::error_chain(&e));
         }
     }
 }
 
 /// Writes `text` to `path` atomically: temporary file in the same folder, fsync, rename.
 pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let dir = path
-        .parent()
-        .ok_or_else(|| io_err(path, "no parent folder"))?;
+    write_atomic_bytes(path, text.as_bytes())
+}
+
+/// Writes `bytes` to `path` atomically: `path` + `.tmp` in the same folder, fsync, rename.
+pub fn write_atomic_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path.parent().ok_or_else(|| PipelineError::Io {
+        path: path.display().to_string(),
+        reason: "no parent folder".into(),
+    })?;
     fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
-    let tmp = path.with_extension("json.tmp");
+    let mut tmp_name = path.file_name().unwrap_or_default().to_os_string();
+    tmp_name.push(".tmp");
+    let tmp = path.with_file_name(tmp_name);
     {
         let mut f = File::create(&tmp).map_err(|e| io_err(&tmp, e))?;
-        f.write_all(text.as_bytes()).map_err(|e| io_err(&tmp, e))?;
+        f.write_all(bytes).map_err(|e| io_err(&tmp, e))?;
         f.sync_all().map_err(|e| io_err(&tmp, e))?;
     }
     fs::rename(&tmp, path).map_err(|e| io_err(path, e))?;
@@ -269,6 +284,14 @@ pub fn write_model_snapshot(data_dir: &Path, version: u32, json: &str) -> Result
         .join(format!("model-{version:06}.json"));
     write_atomic(&path, json)?;
     Ok(path)
+}
+
+/// Version of the newest model snapshot file, if any (its text is not read).
+pub fn latest_model_version(data_dir: &Path) -> Result<Option<u32>> {
+    let files = numbered(&data_dir.join("models"), "model-", ".json")?;
+    Ok(files
+        .last()
+        .map(|(n, _)| (*n).min(u64::from(u32::MAX)) as u32))
 }
 
 /// The newest model snapshot (version, path, text), if any.

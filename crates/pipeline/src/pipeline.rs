@@ -79,18 +79,18 @@ impl Pipeline {
     /// snapshot from `data_dir` when `load_on_start` is set.
     pub fn new(params: Params, data_dir: &Path) -> Result<Self> {
         params.check()?;
-        let grid_err = |e: slipmap_geometry::GeometryError| PipelineError::Param {
+        let grid_err = |source| PipelineError::Geometry {
             field: "cell_m",
-            value: e.to_string(),
             rule: "valid grid parameters",
+            source,
         };
         let grid = CellGrid::new(params.cell_m).map_err(grid_err)?;
         let cells = CellMap::new(grid, params.window_m).map_err(grid_err)?;
         let terrain = Terrain::new(grid, &params)?;
         let traversal = Traversal::new(&params)?;
-        std::fs::create_dir_all(data_dir).map_err(|e| PipelineError::Io {
+        std::fs::create_dir_all(data_dir).map_err(|source| PipelineError::File {
             path: data_dir.display().to_string(),
-            reason: e.to_string(),
+            source,
         })?;
         let (log, old_samples) = SampleLog::open(data_dir)?;
         let training = Training::new(&params)?;
@@ -118,9 +118,9 @@ impl Pipeline {
             if !p.samples.is_empty() {
                 tracing::info!(n = p.samples.len(), "reloaded samples from the sample log");
             }
-            p.appearance.load(&p.params, &p.data_dir)?;
+            p.appearance.load(&p.data_dir, &mut p.samples, &mut p.drops);
             if let Err(e) = p.load_model() {
-                tracing::warn!("no model reloaded: {e}");
+                tracing::warn!("no model reloaded: {}", crate::refit::error_chain(&e));
             }
         }
         Ok(p)
@@ -214,6 +214,7 @@ impl Pipeline {
         self.training.abandon()?;
         self.samples.clear();
         self.log.clear()?;
+        self.appearance.clear_samples(&self.data_dir)?;
         self.training.forget_model();
         self.reset_map();
         Ok(())
@@ -239,7 +240,40 @@ impl Pipeline {
             let newest = self.newest_stamp_ns;
             self.training
                 .finish_blocking(newest, params, dir, &mut self.drops, &mut out);
+            self.install_refit();
         }
+        out
+    }
+
+    /// Installs the texton refit that came with the model just swapped in, if any.
+    fn install_refit(&mut self) {
+        if let Some(r) = self.training.take_refit() {
+            let (params, drops) = (&self.params, &mut self.drops);
+            self.appearance
+                .install_refit(r, &mut self.samples, &mut self.cells, params, drops);
+        }
+    }
+
+    /// Records a sample made outside the message path (tools and tests) as if its cell had
+    /// been traversed: id and feature kind set, features computed from `patch` with the current
+    /// featurizer, then logged, stored (texton) and trained on like any sample.
+    #[doc(hidden)]
+    pub fn record_external_sample(
+        &mut self,
+        mut sample: Sample,
+        patch: crate::input::Picture,
+    ) -> Vec<Output> {
+        let mut out = Vec::new();
+        sample.id = self.samples.len() as u64;
+        sample.feature_kind = self.appearance.kind_name().to_string();
+        if let Some(f) = self.appearance.featurizer.as_ref() {
+            match f.transform(picture_ref(&patch)) {
+                Ok(v) => sample.features = v,
+                Err(_) => self.drops.count(DropReason::FeatureFailed),
+            }
+        }
+        self.newest_stamp_ns = self.newest_stamp_ns.max(sample.stamp_ns);
+        self.record_sample(sample, Some(Arc::new(patch)), &mut out);
         out
     }
 
@@ -270,6 +304,7 @@ impl Pipeline {
         let (params, dir) = (&self.params, &self.data_dir);
         self.training
             .poll(stamp_ns, newest, params, dir, &mut self.drops, &mut out);
+        self.install_refit();
         let (tf, params, drops) = (&mut self.tf, &self.params, &mut self.drops);
         if let Some((s, vo)) = self.sync.accept(input, tf, params, drops) {
             self.on_vo(s, &vo, &mut out);
@@ -317,27 +352,54 @@ impl Pipeline {
             id,
             stamp_ns,
         );
+        let crop = self.appearance.sample_crop(&self.cells, c);
         match made {
-            Ok(sample) => self.record_sample(sample, out),
+            Ok(sample) => self.record_sample(sample, crop, out),
             Err(r) => self.drops.count(r),
         }
     }
 
     /// Counts, logs, publishes and keeps a new sample; re-trains when due.
-    fn record_sample(&mut self, sample: Sample, out: &mut Vec<Output>) {
+    fn record_sample(
+        &mut self,
+        sample: Sample,
+        crop: Option<Arc<crate::input::Picture>>,
+        out: &mut Vec<Output>,
+    ) {
         if let Some(c) = self.cells.get_mut(sample.cell) {
             c.n_samples += 1;
         }
         let msg = output::sample_msg(&sample, &self.params.odom_frame);
         if let Err(e) = self.log.append(&msg) {
-            tracing::error!("sample {} not logged: {e}", sample.id);
+            tracing::error!(
+                "sample {} not logged: {}",
+                sample.id,
+                crate::refit::error_chain(&e)
+            );
         }
         out.push(Output::sample(&self.params, msg));
         let stamp_ns = sample.stamp_ns;
+        let dir = &self.data_dir;
+        self.appearance
+            .on_sample(dir, &sample, crop.as_deref(), &mut self.drops);
         self.samples.push(sample);
-        let ready = self.appearance.featurizer.is_some();
-        self.training
-            .maybe_trigger(&self.samples, ready, &self.params, stamp_ns);
+        // texton refit (crate::refit): samples made during a refit job first catch up
+        self.appearance
+            .catch_up_samples(dir, &mut self.samples, &mut self.drops);
+        let ready = self.appearance.ready_for_training();
+        let plan = if self.training.active() {
+            None
+        } else {
+            let (samples, cells, params) = (&self.samples, &self.cells, &self.params);
+            self.appearance.refit_plan(dir, samples, cells, params)
+        };
+        let refit = plan.is_some();
+        let submitted =
+            self.training
+                .maybe_trigger(&self.samples, ready, &self.params, stamp_ns, plan);
+        if submitted && refit {
+            self.appearance.refit_submitted();
+        }
     }
 
     /// Processes every frame the buffers can pair, publishing the maps after each.
@@ -388,8 +450,9 @@ impl Pipeline {
             .add_points(&points, &robot_xy, &mut self.cells, self.n_frames, params);
         self.appearance
             .take_patches(&f.left, &pose, &mut self.cells, params, drops);
+        let (cells, samples) = (&mut self.cells, &mut self.samples);
         self.appearance
-            .maybe_fit(&mut self.cells, params, &self.data_dir, drops);
+            .maybe_fit(cells, samples, params, &self.data_dir, drops);
         let model = self.training.model.as_ref();
         crate::prediction::predict_cells(&mut self.cells, model, self.heading_rad, drops);
         Ok(())

@@ -37,10 +37,11 @@ const MIN_DISPARITY_PX: f64 = 0.5;
 const PLANE_REFIT_FRAMES: u64 = 3;
 /// Planes tilted more than this (deg) from level are not ground (a fit to mismatches).
 const MAX_PLANE_TILT_DEG: f64 = 40.0;
-/// Least points in each of the nine cells of a neighbourhood for its plane: a plane over a
-/// partly seen neighbourhood (the start, beside a turn) is an extrapolation (on four
-/// randomized worlds, truth poses: 2-5 deg RMS on the 2 % of driven cells with a neighbour
-/// short of points, against 0.6-1.1 deg on the others).
+/// Least points in each of the nine cells of a neighbourhood for its final plane (the one fit
+/// when the neighbourhood leaves the view): a plane over a partly seen neighbourhood (the
+/// start, beside a turn) is an extrapolation (on four randomized worlds, truth poses: 2-5 deg
+/// RMS on the 2 % of driven cells with a neighbour short of points, against 0.6-1.1 deg on the
+/// others).
 const MIN_NEIGHBOUR_POINTS: usize = 10;
 /// Automatic search range (`max_disparity_px: 0`): the disparity of the nearest flat ground the
 /// camera sees times this (ground rising ahead of the robot, roughness, body pitch on a bump).
@@ -178,10 +179,10 @@ pub(crate) struct Terrain {
 impl Terrain {
     /// An empty point store for `grid` and the window of `params`.
     pub fn new(grid: CellGrid, params: &Params) -> Result<Self> {
-        let grid_err = |e: slipmap_geometry::GeometryError| PipelineError::Param {
+        let grid_err = |source| PipelineError::Geometry {
             field: "cell_m",
-            value: e.to_string(),
             rule: "valid grid parameters",
+            source,
         };
         // Points are kept one cell beyond the window so that border cells have neighbours.
         let pmap = CellMap::new(grid, params.window_m + 2.0 * params.cell_m).map_err(grid_err)?;
@@ -261,8 +262,8 @@ impl Terrain {
                     .map_err(|_| DropReason::BadCameraInfo)?;
                 let plan = StereoPlan::new(params, &rig, &pose.base_from_optical);
                 let ds = plan.factor;
-                let lg = frame.left.picture.to_gray_downsampled(ds);
-                let rg = right.picture.to_gray_downsampled(ds);
+                let lg = frame.left.picture.try_to_gray_downsampled(ds)?;
+                let rg = right.picture.try_to_gray_downsampled(ds)?;
                 let mut map = self.stereo(&lg, &rg, plan)?;
                 drop_out_of_reach(&mut map, &rig, &pose.base_from_optical, &plan);
                 (map, baseline_m, ds as usize)
@@ -336,7 +337,8 @@ impl Terrain {
             })
             .collect();
         // Final refits: neighbourhoods that changed at the previous frame and not at this one.
-        refit.extend(self.changed.difference(&changed).copied());
+        let last: BTreeSet<CellIdx> = self.changed.difference(&changed).copied().collect();
+        refit.extend(last.iter().copied());
         self.changed = changed;
         let plane_params = PlaneFitParams {
             min_points: params.min_cell_points as usize,
@@ -352,10 +354,12 @@ impl Terrain {
             if own == 0 {
                 continue;
             }
-            let seen = c
-                .with_neighbours()
-                .iter()
-                .all(|n| self.points.map.get(*n).map_or(0, |v| v.len()) >= MIN_NEIGHBOUR_POINTS);
+            // A neighbourhood still in view may be partly seen (a plane for the costmap ahead);
+            // its final plane, the one a driven cell's sample takes, must be fully seen.
+            let seen = !last.contains(&c)
+                || c.with_neighbours().iter().all(|n| {
+                    self.points.map.get(*n).map_or(0, |v| v.len()) >= MIN_NEIGHBOUR_POINTS
+                });
             let nb = self.points.neighbourhood(c);
             let fit = seen
                 .then(|| fit_plane_robust(&nb, &plane_params).ok())
@@ -370,9 +374,7 @@ impl Terrain {
                 continue;
             }
             if let Some(info) = cells.get_or_insert_with(c, || CellInfo::new(target)) {
-                if fit.is_some() {
-                    info.plane = fit;
-                }
+                info.plane = fit;
             }
         }
     }
@@ -634,5 +636,251 @@ mod tests {
         let want = former_loop(&disp, w, h, 1, &camera, b_m, &pose, params.max_range_m);
         assert!(want.len() > 500, "only {} points", want.len());
         assert_eq!(bits(&got), bits(&want));
+    }
+
+    /// A left/right pair (grey, w x h) of a flat textured ground (z = 0 of base_link) seen by
+    /// `camera` at `base_from_optical` with baseline `b_m`, ray cast; the sky shows a texture of
+    /// the ray direction (the same in both views: disparity 0).
+    fn ground_pair(
+        camera: &slipmap_geometry::PinholeCamera,
+        base_from_optical: &Isometry3<f64>,
+        b_m: f64,
+    ) -> (image::GrayImage, image::GrayImage) {
+        fn hash(ix: i64, iy: i64) -> f64 {
+            let mut x = (ix as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                ^ (iy as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+            x ^= x >> 29;
+            x = x.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            x ^= x >> 32;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        }
+        // Bilinear value noise at 1.5 cm and 6 cm, grey levels 20..235.
+        let noise = |x: f64, y: f64, cell: f64, salt: i64| {
+            let (fx, fy) = (x / cell, y / cell);
+            let (ix, iy) = (fx.floor() as i64, fy.floor() as i64);
+            let (tx, ty) = (fx - ix as f64, fy - iy as f64);
+            let h = |i: i64, j: i64| hash(i + salt, j - salt);
+            let a = h(ix, iy) * (1.0 - tx) + h(ix + 1, iy) * tx;
+            let b = h(ix, iy + 1) * (1.0 - tx) + h(ix + 1, iy + 1) * tx;
+            a * (1.0 - ty) + b * ty
+        };
+        let tex = |x: f64, y: f64| {
+            20.0 + 215.0 * (0.6 * noise(x, y, 0.015, 0) + 0.4 * noise(x, y, 0.06, 77))
+        };
+        let render = |offset_m: f64| {
+            let o = base_from_optical * Point3::new(offset_m, 0.0, 0.0);
+            image::GrayImage::from_fn(camera.width_px, camera.height_px, |u, v| {
+                let r = base_from_optical.rotation
+                    * camera.ray_in_optical(&nalgebra::Point2::new(f64::from(u), f64::from(v)));
+                let g = if r.z < -1e-6 {
+                    let t = -o.z / r.z;
+                    tex(o.x + t * r.x, o.y + t * r.y)
+                } else {
+                    let d = r.normalize();
+                    tex(40.0 * d.y, 40.0 * d.z)
+                };
+                image::Luma([g.round().clamp(0.0, 255.0) as u8])
+            })
+        };
+        (render(0.0), render(b_m))
+    }
+
+    /// A low, wide-baseline rig: 320x240, fx 300 px, 0.25 m baseline, 0.6 m up, pitched down
+    /// 25 deg; the nearest ground it sees has a disparity of about 98 px.
+    fn wide_low_rig() -> (slipmap_geometry::PinholeCamera, Isometry3<f64>, f64) {
+        let camera =
+            slipmap_geometry::PinholeCamera::new(300.0, 300.0, 159.5, 119.5, 320, 240).unwrap();
+        let bfo = slipmap_geometry::patch::base_from_optical_looking_forward(
+            Vector3::new(0.1, 0.0, 0.6),
+            25f64.to_radians(),
+        );
+        (camera, bfo, 0.25)
+    }
+
+    #[test]
+    fn auto_stereo_plan_covers_the_nearest_ground_within_the_budget() {
+        let (camera, bfo, b_m) = wide_low_rig();
+        let rig = StereoRig::new(camera, b_m, 0.0).unwrap();
+        let near = rig.max_plane_disparity_px(&bfo).unwrap();
+        assert!((near - 97.8).abs() < 1.0, "{near}");
+        let auto = StereoPlan::new(&Params::default(), &rig, &bfo);
+        // 320 px wide: the width rule says full resolution, but 123 disparities there cost
+        // 320 x 240 x 128, over the budget: matched at half resolution with 64.
+        assert_eq!(
+            auto,
+            StereoPlan {
+                factor: 2,
+                num_disparities: 64
+            }
+        );
+        assert!(auto.reach_px() >= near * AUTO_DISPARITY_MARGIN);
+        // Fixed settings are kept (the former default: 64 px at full resolution).
+        let fixed = Params {
+            max_disparity_px: 64,
+            stereo_downsample: 1,
+            ..Params::default()
+        };
+        assert_eq!(
+            StereoPlan::new(&fixed, &rig, &bfo),
+            StereoPlan {
+                factor: 1,
+                num_disparities: 65
+            }
+        );
+        // A narrow rig keeps full resolution and a small range.
+        let narrow = StereoRig::new(camera, 0.06, 0.0).unwrap();
+        let p = StereoPlan::new(&Params::default(), &narrow, &bfo);
+        assert_eq!((p.factor, p.num_disparities), (1, 32), "{p:?}");
+        // A camera that sees no ground falls back to 64 px.
+        let up = slipmap_geometry::patch::base_from_optical_looking_forward(
+            Vector3::new(0.1, 0.0, 0.6),
+            -60f64.to_radians(),
+        );
+        let p = StereoPlan::new(&Params::default(), &narrow, &up);
+        assert_eq!((p.factor, p.num_disparities), (2, 48), "{p:?}");
+    }
+
+    #[test]
+    fn wide_baseline_close_ground_reprojects_onto_the_ground() {
+        use crate::input::{ImageFrame, Picture};
+        use std::sync::Arc;
+        let (camera, bfo, b_m) = wide_low_rig();
+        let (left, right) = ground_pair(&camera, &bfo, b_m);
+        let pose = FramePose {
+            stamp_ns: 0,
+            camera,
+            base_from_optical: bfo,
+            odom_from_base: Isometry3::identity(),
+            odom_from_level_base: Isometry3::identity(),
+        };
+        let on_ground = |pts: &[Point3<f64>]| {
+            pts.iter().filter(|p| p.z.abs() < 0.03).count() as f64 / pts.len().max(1) as f64
+        };
+        let below = |pts: &[Point3<f64>]| {
+            pts.iter().filter(|p| p.z < -0.03).count() as f64 / pts.len().max(1) as f64
+        };
+        let near = |pts: &[Point3<f64>]| pts.iter().filter(|p| p.x < 1.2).count();
+        // The former default (64 disparities at full resolution, nothing dropped) cannot match
+        // the nearest ground: none of it within 1 m, and wrong matches below the ground.
+        let mut old = SgmMatcher::new(SgmParams::default().num_disparities(64)).unwrap();
+        let rig = StereoRig::new(camera, b_m, 0.0).unwrap();
+        let d = old.compute(&left, &right).unwrap();
+        let old_pts = points_in_odom(&rig, &d, 1, &pose, 6.0);
+        assert!(below(&old_pts) > 0.025, "{}", below(&old_pts));
+        assert!(near(&old_pts) < 1500, "{}", near(&old_pts));
+        // The shipped defaults: the range follows the rig.
+        let frame = SyncedFrame {
+            stamp_ns: 0,
+            left: ImageFrame {
+                frame_id: "left".into(),
+                picture: Arc::new(Picture::Gray(left)),
+            },
+            right: Some(ImageFrame {
+                frame_id: "right".into(),
+                picture: Arc::new(Picture::Gray(right)),
+            }),
+            disparity: None,
+        };
+        let params = Params::default();
+        let mut terrain = Terrain::new(CellGrid::new(params.cell_m).unwrap(), &params).unwrap();
+        let pts = terrain.points_in_odom(&frame, &pose, b_m, &params).unwrap();
+        assert!(pts.len() > 2000, "{} points", pts.len());
+        assert!(on_ground(&pts) > 0.98, "{}", on_ground(&pts));
+        assert!(below(&pts) < 0.012, "{}", below(&pts));
+        assert!(near(&pts) > 4000, "{} points nearer than 1.2 m", near(&pts));
+        // A fixed range too short for the rig drops the ground it cannot reach instead.
+        let short = Params {
+            max_disparity_px: 64,
+            stereo_downsample: 1,
+            ..Params::default()
+        };
+        let pts = terrain.points_in_odom(&frame, &pose, b_m, &short).unwrap();
+        assert!(on_ground(&pts) > 0.97, "{}", on_ground(&pts));
+    }
+
+    /// `n` points per cell on z = g x over the cells `ix0..=ix1` x `-1..=1` (0.4 m cells),
+    /// on a 0.4 / k grid inside each cell.
+    fn block(ix0: i32, ix1: i32, g: f64, k: usize) -> Vec<Point3<f64>> {
+        let mut v = Vec::new();
+        for ix in ix0..=ix1 {
+            for iy in -1..=1 {
+                for a in 0..k {
+                    for b in 0..k {
+                        let x = 0.4 * (f64::from(ix) + (a as f64 + 0.5) / k as f64);
+                        let y = 0.4 * (f64::from(iy) + (b as f64 + 0.5) / k as f64);
+                        v.push(Point3::new(x, y, g * x));
+                    }
+                }
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn a_plane_is_refit_when_only_its_neighbours_get_points() {
+        let params = Params::default();
+        let grid = CellGrid::new(params.cell_m).unwrap();
+        let mut terrain = Terrain::new(grid, &params).unwrap();
+        let mut cells = CellMap::new(grid, params.window_m).unwrap();
+        let robot = Point2::new(-2.0, 0.0);
+        let c = CellIdx::new(0, 0);
+        // First views: the cells ahead of c (ix = 1) come out 3 cm too high (a far, noisy view).
+        let mut first = block(-1, 0, 0.0, 12);
+        first.extend(
+            block(1, 1, 0.0, 12)
+                .into_iter()
+                .map(|p| p + Vector3::z() * 0.03),
+        );
+        for k in 0..6 {
+            terrain.add_points(&first, &robot, &mut cells, k, &params);
+        }
+        let tilted = cells.get(c).and_then(|i| i.plane).unwrap();
+        assert!(
+            tilted.slopes_deg(0.0).0 > 1.5,
+            "{:?}",
+            tilted.slopes_deg(0.0)
+        );
+        // Later, nearer views see only the cells ahead (c has left the image), on the flat ground.
+        let ahead = block(1, 1, 0.0, 12);
+        for k in 6..14 {
+            terrain.add_points(&ahead, &robot, &mut cells, k, &params);
+        }
+        // One more frame that sees none of them: the final refit.
+        terrain.add_points(&block(5, 5, 0.0, 12), &robot, &mut cells, 14, &params);
+        let plane = cells.get(c).and_then(|i| i.plane).unwrap();
+        assert!(
+            plane.slopes_deg(0.0).0.abs() < 0.1,
+            "c kept the plane of its own last view: {:?}",
+            plane.slopes_deg(0.0)
+        );
+    }
+
+    #[test]
+    fn no_plane_over_a_partly_seen_neighbourhood() {
+        let params = Params::default();
+        let grid = CellGrid::new(params.cell_m).unwrap();
+        let mut terrain = Terrain::new(grid, &params).unwrap();
+        let mut cells = CellMap::new(grid, params.window_m).unwrap();
+        let robot = Point2::new(-2.0, 0.0);
+        // The cells x = -1..0 of a 3x3 around (0, 0), but nothing at x = 1 (never seen: the
+        // robot started there). While in view the cell has a plane (for the costmap)...
+        let pts = block(-1, 0, 0.1, 12);
+        for k in 0..3 {
+            terrain.add_points(&pts, &robot, &mut cells, k, &params);
+        }
+        let c = CellIdx::new(0, 0);
+        assert!(cells.get(c).and_then(|i| i.plane).is_some());
+        // ... but once out of view, its final plane must cover the whole neighbourhood.
+        let elsewhere = block(6, 6, 0.0, 12);
+        terrain.add_points(&elsewhere, &robot, &mut cells, 3, &params);
+        assert!(cells.get(c).is_some(), "the cell exists (it has points)");
+        assert!(cells.get(c).and_then(|i| i.plane).is_none());
+        // Seen again with the row ahead, it gets its plane back.
+        for k in 4..6 {
+            terrain.add_points(&block(1, 1, 0.1, 12), &robot, &mut cells, k, &params);
+        }
+        terrain.add_points(&elsewhere, &robot, &mut cells, 6, &params);
+        let plane = cells.get(c).and_then(|i| i.plane).unwrap();
+        assert!((plane.slopes_deg(0.0).0 - 0.1f64.atan().to_degrees()).abs() < 0.1);
     }
 }

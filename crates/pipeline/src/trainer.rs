@@ -61,8 +61,9 @@ impl<M: Send + 'static> Trainer<M> {
             .num_threads(threads.max(1))
             .thread_name(|i| format!("slipmap-train-{i}"))
             .build()
-            .map_err(|e| PipelineError::TrainerGone {
-                reason: format!("cannot build the training thread pool: {e}"),
+            .map_err(|e| PipelineError::TrainerStart {
+                step: "building the training thread pool",
+                source: e.into(),
             })?;
         let handle = std::thread::Builder::new()
             .name("slipmap-trainer".into())
@@ -84,8 +85,9 @@ impl<M: Send + 'static> Trainer<M> {
                     }
                 }
             })
-            .map_err(|e| PipelineError::TrainerGone {
-                reason: format!("cannot spawn the trainer thread: {e}"),
+            .map_err(|e| PipelineError::TrainerStart {
+                step: "spawning the trainer thread",
+                source: e.into(),
             })?;
         Ok(Self {
             tx: Some(tx),

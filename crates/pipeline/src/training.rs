@@ -11,6 +11,7 @@ use crate::error::{PipelineError, Result};
 use crate::output::Output;
 use crate::params::Params;
 use crate::persist;
+use crate::refit::{RefitOutput, RefitPlan, Trained};
 use crate::sample::Sample;
 use crate::state::Drops;
 use crate::trainer::{JobFn, JobInfo, TrainOutcome, Trainer};
@@ -29,8 +30,10 @@ pub(crate) struct Training {
     pub model_version: u32,
     /// Samples the latest trigger trained on (new samples are counted from it).
     model_n_samples: usize,
-    trainer: Trainer<SlipModel>,
+    trainer: Trainer<Trained>,
     pending: Option<PendingSwap>,
+    /// A texton refit swapped in with the latest model, for the pipeline to install.
+    refit_ready: Option<RefitOutput>,
     last_trigger_stamp_ns: Option<i64>,
     /// Training is paused (`~/pause_training`).
     pub paused: bool,
@@ -51,6 +54,7 @@ impl Training {
             model_n_samples: 0,
             trainer: Trainer::new(params.trainer_threads as usize)?,
             pending: None,
+            refit_ready: None,
             last_trigger_stamp_ns: None,
             paused: false,
             n_trainings: 0,
@@ -103,10 +107,11 @@ impl Training {
                 path: data_dir.join("models").display().to_string(),
                 reason: "no snapshot".into(),
             })?;
-        let (model, n_samples) = parse_snapshot(&text).map_err(|reason| PipelineError::Model {
-            path: path.display().to_string(),
-            reason,
-        })?;
+        let (model, n_samples) =
+            parse_snapshot(&text).map_err(|source| PipelineError::Snapshot {
+                path: path.display().to_string(),
+                source,
+            })?;
         self.model = Some(Arc::new(model));
         self.model_version = version;
         self.model_n_samples = n_samples.min(n_samples_known);
@@ -119,23 +124,30 @@ impl Training {
         Ok(version)
     }
 
+    /// The texton refit that came with the model just swapped in, if any (taken once).
+    pub fn take_refit(&mut self) -> Option<RefitOutput> {
+        self.refit_ready.take()
+    }
+
     /// Starts a training on `samples` when due: at least `min_train_samples`, and no model yet,
-    /// `retrain_every_samples` new samples, or `retrain_period_s` of stamp time since the last
-    /// trigger with a new sample. Not while paused, before the featurizer exists, or while a
-    /// job runs (the next sample re-checks).
+    /// `retrain_every_samples` new samples, `retrain_period_s` of stamp time since the last
+    /// trigger with a new sample, or a texton `refit` plan ([`crate::refit`]). Not while paused,
+    /// before the featurizer exists, or while a job runs (the next sample re-checks). Returns
+    /// whether a job was submitted.
     pub fn maybe_trigger(
         &mut self,
         samples: &[Sample],
         featurizer_ready: bool,
         params: &Params,
         stamp_ns: i64,
-    ) {
+        refit: Option<RefitPlan>,
+    ) -> bool {
         if self.paused || !featurizer_ready {
-            return;
+            return false;
         }
         let n = samples.len();
         if n < params.min_train_samples as usize {
-            return;
+            return false;
         }
         let new = n.saturating_sub(self.model_n_samples);
         let by_count = self.model.is_none() || new >= params.retrain_every_samples as usize;
@@ -143,14 +155,20 @@ impl Training {
             && self
                 .last_trigger_stamp_ns
                 .is_some_and(|t| stamp_ns - t >= (params.retrain_period_s * 1e9) as i64);
-        if !(by_count || by_time) {
-            return;
+        if !(by_count || by_time || refit.is_some()) {
+            return false;
         }
         if self.active() {
-            return; // the next sample re-checks
+            return false; // the next sample re-checks
         }
-        let warm = self.model.as_ref().map(|m| (**m).clone());
-        let job = training_job(samples, params, warm);
+        let job = match refit {
+            Some(plan) => crate::refit::refit_job(plan, params),
+            None => {
+                let warm = self.model.as_ref().map(|m| (**m).clone());
+                let job = training_job(samples, params, warm);
+                Box::new(move || job().map(|model| Trained { model, refit: None }))
+            }
+        };
         match self.trainer.submit(stamp_ns, n, job) {
             Ok(Some(_)) => {
                 self.last_trigger_stamp_ns = Some(stamp_ns);
@@ -160,9 +178,13 @@ impl Training {
                         due_stamp_ns: stamp_ns + (params.train_latency_s * 1e9) as i64,
                     });
                 }
+                true
             }
-            Ok(None) => {}
-            Err(e) => tracing::error!("cannot start training: {e}"),
+            Ok(None) => false,
+            Err(e) => {
+                tracing::error!("cannot start training: {}", crate::refit::error_chain(&e));
+                false
+            }
         }
     }
 
@@ -203,13 +225,13 @@ impl Training {
                 self.apply_outcome(o, stamp, params, data_dir, drops, out)
             }
             Ok(None) => {}
-            Err(e) => tracing::error!("{e}"),
+            Err(e) => tracing::error!("{}", crate::refit::error_chain(&e)),
         }
     }
 
     fn apply_outcome(
         &mut self,
-        o: TrainOutcome<SlipModel>,
+        o: TrainOutcome<Trained>,
         stamp_ns: i64,
         params: &Params,
         data_dir: &Path,
@@ -218,7 +240,17 @@ impl Training {
     ) {
         let JobInfo { n_samples, .. } = o.info;
         match o.result {
-            Ok(model) => {
+            Ok(Trained { model, mut refit }) => {
+                // a refit's featurizer is committed before the model snapshot (crate::refit)
+                if let Some(r) = refit.as_mut() {
+                    if let Err(e) = crate::refit::commit(data_dir, r, self.model_version + 1) {
+                        let e = crate::refit::error_chain(&e);
+                        tracing::error!(n_samples, "refit not committed, model dropped: {e}");
+                        drops.add_named("training_failed", 1);
+                        return;
+                    }
+                }
+                self.refit_ready = refit;
                 self.model_version += 1;
                 self.n_trainings += 1;
                 self.last_training_s = if params.deterministic_training {
@@ -240,10 +272,16 @@ impl Training {
                         if let Err(e) =
                             persist::write_model_snapshot(data_dir, self.model_version, &text)
                         {
-                            tracing::error!("model snapshot not written: {e}");
+                            tracing::error!(
+                                "model snapshot not written: {}",
+                                crate::refit::error_chain(&e)
+                            );
                         }
                     }
-                    Err(e) => tracing::error!("model snapshot not written: {e}"),
+                    Err(e) => tracing::error!(
+                        "model snapshot not written: {}",
+                        crate::refit::error_chain(&e)
+                    ),
                 }
                 out.push(Output::model(
                     params,
@@ -254,7 +292,11 @@ impl Training {
                 ));
             }
             Err(e) => {
-                tracing::warn!(n_samples, "training failed: {e}");
+                tracing::warn!(
+                    n_samples,
+                    "training failed: {}",
+                    crate::refit::error_chain(&e)
+                );
                 drops.add_named("training_failed", 1);
             }
         }
@@ -300,12 +342,13 @@ pub fn em_params(params: &Params, scenario: Scenario) -> slipmap_learn::SlipEmPa
     p.basis.scaling.offset_deg = params.curve_slope_offset_deg;
     p.basis.scaling.scale_deg = params.curve_slope_scale_deg;
     p.ridge = params.curve_ridge;
+    p.curve_pool_samples = params.curve_pool_samples;
     p
 }
 
 /// One training run: warm-started EM from the previous model and a cold EM with restarts; the
 /// lower BIC wins (a warm start alone can stay in an early poor optimum).
-fn train_model(
+pub(crate) fn train_model(
     params: &Params,
     d: usize,
     feats: Vec<f64>,
@@ -314,12 +357,14 @@ fn train_model(
     warm: Option<SlipModel>,
 ) -> Result<SlipModel> {
     let ds =
-        SlipDataset::new(d.max(1), feats, slope, slip).map_err(|e| PipelineError::Training {
-            reason: e.to_string(),
+        SlipDataset::new(d.max(1), feats, slope, slip).map_err(|source| PipelineError::Learn {
+            step: "building the training set",
+            source,
         })?;
     let base = em_params(params, Scenario::Automatic);
-    let cold = base.fit(&ds).map_err(|e| PipelineError::Training {
-        reason: e.to_string(),
+    let cold = base.fit(&ds).map_err(|source| PipelineError::Learn {
+        step: "fitting the model",
+        source,
     });
     let warm_fit = match (warm, params.n_classes) {
         (Some(m), k) if k > 0 && m.n_features() == d && m.n_classes() == k as usize => {
@@ -341,27 +386,30 @@ fn train_model(
 
 /// A model snapshot file: pipeline bookkeeping around the learner's versioned JSON.
 fn snapshot_json(model: &SlipModel, version: u32, n_samples: usize) -> Result<String> {
-    let m = model.to_json().map_err(|e| PipelineError::Training {
-        reason: e.to_string(),
+    let m = model.to_json().map_err(|source| PipelineError::Learn {
+        step: "writing the model as JSON",
+        source,
     })?;
-    let mv: serde_json::Value = serde_json::from_str(&m).map_err(|e| PipelineError::Training {
-        reason: e.to_string(),
+    let mv: serde_json::Value = serde_json::from_str(&m).map_err(|source| PipelineError::Json {
+        step: "reading the model JSON back",
+        source,
     })?;
     let v = serde_json::json!({"format": 1, "model_version": version, "n_samples": n_samples, "model": mv});
-    serde_json::to_string_pretty(&v).map_err(|e| PipelineError::Training {
-        reason: e.to_string(),
+    serde_json::to_string_pretty(&v).map_err(|source| PipelineError::Json {
+        step: "writing the snapshot",
+        source,
     })
 }
 
 /// Parses a snapshot written by [`snapshot_json`] (or a bare learner model JSON).
-fn parse_snapshot(text: &str) -> std::result::Result<(SlipModel, usize), String> {
-    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
+fn parse_snapshot(text: &str) -> std::result::Result<(SlipModel, usize), crate::error::BoxError> {
+    let v: serde_json::Value = serde_json::from_str(text)?;
     if let Some(m) = v.get("model") {
         let n = v.get("n_samples").and_then(|x| x.as_u64()).unwrap_or(0) as usize;
-        let model = SlipModel::from_json(&m.to_string()).map_err(|e| e.to_string())?;
+        let model = SlipModel::from_json(&m.to_string())?;
         Ok((model, n))
     } else {
-        let model = SlipModel::from_json(text).map_err(|e| e.to_string())?;
+        let model = SlipModel::from_json(text)?;
         let n = model.summary().n_samples;
         Ok((model, n))
     }

@@ -66,11 +66,12 @@ fn slip_params(params: &Params) -> SlipParams {
 impl Traversal {
     /// A meter with the slip parameters of `params` and no traverse.
     pub fn new(params: &Params) -> Result<Self> {
-        let meter = SlipMeter::new(slip_params(params)).map_err(|e| PipelineError::Param {
-            field: "min_speed_mps",
-            value: e.to_string(),
-            rule: "valid slip parameters",
-        })?;
+        let meter =
+            SlipMeter::new(slip_params(params)).map_err(|source| PipelineError::Geometry {
+                field: "min_speed_mps",
+                rule: "valid slip parameters",
+                source,
+            })?;
         Ok(Self {
             meter,
             traverse: None,

@@ -210,3 +210,59 @@ fn truncated_sample_log_and_garbage_snapshot_do_not_panic() {
     assert!(p.load_model().is_err());
     assert!(p.save_model().is_err(), "no model to save yet");
 }
+
+#[test]
+fn images_narrower_than_the_stereo_downsampling_are_counted_not_a_panic() {
+    // A 1 px wide (and a 1 px high) stereo pair at stereo_downsample 2 and 4: the shrunk image
+    // would be empty; the frame is dropped as a bad image size.
+    for (w, h) in [(1u32, 48u32), (64, 1)] {
+        for factor in [2i64, 4] {
+            let dir = tempfile::tempdir().unwrap();
+            let params = Params {
+                deterministic_training: true,
+                max_disparity_px: 16,
+                stereo_downsample: factor,
+                ..Default::default()
+            };
+            let mut p = Pipeline::new(params, dir.path()).expect("pipeline starts");
+            p.handle(Input::TfStatic(tf_static()), S);
+            for k in 0..5 {
+                let t = S + k * S / 10;
+                for right in [false, true] {
+                    let mut c = info(t, right);
+                    (c.width, c.height) = (w, h);
+                    let input = if right {
+                        Input::RightInfo(c)
+                    } else {
+                        Input::LeftInfo(c)
+                    };
+                    p.handle(input, t);
+                }
+                p.handle(Input::WheelOdom(odom(t, 0.05 * k as f64, 0.5)), t);
+                for right in [false, true] {
+                    let m = Image {
+                        header: hdr(t, "cam_optical"),
+                        width: w,
+                        height: h,
+                        encoding: "mono8".into(),
+                        step: w,
+                        data: vec![100; (w * h) as usize],
+                        ..Default::default()
+                    };
+                    let input = if right {
+                        Input::RightImage(m)
+                    } else {
+                        Input::LeftImage(m)
+                    };
+                    p.handle(input, t);
+                }
+                p.handle(Input::VoOdom(odom(t, 0.04 * k as f64, 0.4)), t);
+            }
+            assert!(
+                drops(&p, "bad_image_size") >= 4,
+                "{w}x{h} at {factor}: {:?}",
+                p.status().drops
+            );
+        }
+    }
+}

@@ -100,6 +100,9 @@ pub struct ReplayRun {
     pub n_costmaps: u64,
     /// Models published.
     pub n_models: u64,
+    /// Simulator truth records skipped because their class is not a valid id (see
+    /// [`class_id`]): a corrupt or foreign bag.
+    pub truth_bad_class: u64,
 }
 
 /// Runs a bag through a pipeline, writing outputs to `writer` if given.
@@ -191,14 +194,20 @@ pub fn run_bag(
         match &*msg.topic {
             TRUTH_SAMPLES => {
                 if let Ok(s) = msg.decode::<SlipSample>() {
-                    run.truth_samples.push(s);
+                    if s.features.len() >= 2 && class_id(s.features[0]).is_none() {
+                        run.truth_bad_class += 1;
+                    } else {
+                        run.truth_samples.push(s);
+                    }
                 }
                 continue;
             }
             TRUTH_SLIP => {
                 if let Ok(a) = msg.decode::<Float32MultiArray>() {
-                    if let Some(tick) = TruthTick::from_values(t as i64, &a.data) {
-                        run.truth_ticks.push(tick);
+                    match TruthTick::from_values(t as i64, &a.data) {
+                        Ok(tick) => run.truth_ticks.push(tick),
+                        Err(BadTick::Class) => run.truth_bad_class += 1,
+                        Err(BadTick::Value) => {}
                     }
                 }
                 continue;
@@ -343,20 +352,40 @@ pub struct TruthTick {
     pub v_act_mps: f64,
 }
 
+/// Largest terrain class id taken from a bag; larger values are corrupt.
+pub const MAX_CLASS_ID: usize = 255;
+
+/// The terrain class id a bag float stands for: a non-negative integer up to
+/// [`MAX_CLASS_ID`]; `None` for anything else (NaN, infinite, negative, fractional, huge).
+pub fn class_id(v: f64) -> Option<usize> {
+    (v.is_finite() && v >= 0.0 && v <= MAX_CLASS_ID as f64 && v.fract() == 0.0)
+        .then_some(v as usize)
+}
+
+/// Why a truth record was skipped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum BadTick {
+    /// The class is not a valid id (counted).
+    Class,
+    /// A value is missing or not finite.
+    Value,
+}
+
 impl TruthTick {
     /// From the values of one message, laid out as the simulator's `TRUTH_SLIP_LABELS`.
-    fn from_values(stamp_ns: i64, v: &[f32]) -> Option<Self> {
-        let get = |label: &str| {
+    fn from_values(stamp_ns: i64, v: &[f32]) -> Result<Self, BadTick> {
+        let raw = |label: &str| {
             let i = TRUTH_SLIP_LABELS.iter().position(|l| *l == label)?;
-            v.get(i).copied().filter(|x| x.is_finite()).map(f64::from)
+            v.get(i).copied().map(f64::from)
         };
-        let class = get("class_id").filter(|c| *c >= 0.0)?;
-        Some(Self {
+        let get = |label: &str| raw(label).filter(|x| x.is_finite()).ok_or(BadTick::Value);
+        let class = class_id(raw("class_id").ok_or(BadTick::Value)?).ok_or(BadTick::Class)?;
+        Ok(Self {
             stamp_ns,
             slip_pct: get("slip_pct")?,
             curve_pct: get("slip_curve_pct")?,
             slope_deg: get("slope_deg")?,
-            class: class.round() as usize,
+            class,
             v_cmd_mps: get("v_cmd_mps")?,
             v_act_mps: get("v_act_mps")?,
         })
@@ -418,12 +447,74 @@ pub fn truth_of(s: &SlipSample, run: &ReplayRun) -> Option<Truth> {
     let t = truth
         .get(i)
         .filter(|t| t.traverse_start_stamp.to_nanos() <= mid)?;
-    (t.features.len() >= 2).then(|| Truth {
+    if t.features.len() < 2 {
+        return None;
+    }
+    Some(Truth {
         slope_deg: t.slope_deg,
         slip_pct: t.slip_pct,
         curve_pct: t.features[1],
-        class: t.features[0].round().max(0.0) as usize,
+        class: class_id(t.features[0])?,
     })
+}
+
+/// Class error and slip MAE of one scenario on its test cells.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScenarioScore {
+    /// Class error (%) over the scored cells (after matching unless supervised); `None` when
+    /// none was scored.
+    pub class_error_pct: Option<f64>,
+    /// Mean absolute slip error (percentage points) over the scored cells.
+    pub slip_mae_pct: Option<f64>,
+    /// Cells scored.
+    pub n_scored: usize,
+    /// Cells whose prediction failed (or gave a class or slip that cannot be scored): left
+    /// out of the metrics.
+    pub n_failed: usize,
+    /// Cells whose truth cannot be scored (class above [`MAX_CLASS_ID`], non-finite slip):
+    /// left out of the metrics.
+    pub n_bad_truth: usize,
+}
+
+/// Scores predictions (`None` = failed) against the truth (class, curve slip %) of the same
+/// cells: failed predictions and unusable truths are counted and left out, never a panic.
+/// `matched`: best one-to-one class matching (unsupervised scenarios) instead of plain labels.
+pub fn score_predictions(
+    truth: &[(usize, f64)],
+    predicted: &[Option<(usize, f64)>],
+    matched: bool,
+) -> ScenarioScore {
+    let (mut tc, mut ts, mut pc, mut ps) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut n_failed, mut n_bad_truth) = (0, 0);
+    for (t, p) in truth.iter().zip(predicted) {
+        if t.0 > MAX_CLASS_ID || !t.1.is_finite() {
+            n_bad_truth += 1;
+            continue;
+        }
+        match p {
+            Some((c, slip)) if *c <= MAX_CLASS_ID && slip.is_finite() => {
+                tc.push(t.0);
+                ts.push(t.1);
+                pc.push(*c);
+                ps.push(*slip);
+            }
+            _ => n_failed += 1,
+        }
+    }
+    let n_scored = tc.len();
+    let scored = n_scored > 0;
+    let ce = if matched {
+        matched_class_error_pct(&tc, &pc, 0)
+    } else {
+        slipmap_learn::class_error_pct(&tc, &pc)
+    };
+    ScenarioScore {
+        class_error_pct: scored.then_some(ce),
+        slip_mae_pct: scored.then(|| slip_mae_pct(&ts, &ps)),
+        n_scored,
+        n_failed,
+        n_bad_truth,
+    }
 }
 
 /// Scores the three scenarios on the samples: train on the first half (stamp order), test on
@@ -431,12 +522,15 @@ pub fn truth_of(s: &SlipSample, run: &ReplayRun) -> Option<Truth> {
 pub fn scenarios(params: &Params, run: &ReplayRun) -> Option<serde_json::Value> {
     let mut rows = Vec::new();
     for s in &run.samples {
-        let t = truth_of(s, run)?;
-        if s.features.iter().all(|v| v.is_finite()) {
+        // Samples without a usable truth (a corrupt truth record was skipped) are left out.
+        let Some(t) = truth_of(s, run) else {
+            continue;
+        };
+        if s.features.iter().all(|v| v.is_finite()) && t.class <= MAX_CLASS_ID {
             rows.push((s, t.class, t.curve_pct));
         }
     }
-    if rows.len() < 2 * params.min_train_samples as usize {
+    if rows.is_empty() || rows.len() < 2 * params.min_train_samples as usize {
         return None;
     }
     let d = rows[0].0.features.len();
@@ -471,27 +565,34 @@ pub fn scenarios(params: &Params, run: &ReplayRun) -> Option<serde_json::Value> 
                 continue;
             }
         };
-        let mut pred_class = Vec::new();
-        let mut pred_slip = Vec::new();
-        for r in test {
-            if let Ok(pr) = model.predict(&r.0.features, r.0.slope_deg) {
-                pred_class.push(pr.class);
-                pred_slip.push(pr.slip_pct);
-            } else {
-                pred_class.push(usize::MAX);
-                pred_slip.push(f64::NAN);
-            }
+        let predicted: Vec<Option<(usize, f64)>> = test
+            .iter()
+            .map(|r| {
+                model
+                    .predict(&r.0.features, r.0.slope_deg)
+                    .ok()
+                    .map(|pr| (pr.class, pr.slip_pct))
+            })
+            .collect();
+        let truth: Vec<(usize, f64)> = test.iter().map(|r| (r.1, r.2)).collect();
+        let score = score_predictions(&truth, &predicted, sc != Scenario::Supervised);
+        if score.n_failed > 0 {
+            tracing::warn!(
+                "scenario {sc}: {} of {} predictions failed (left out of the metrics)",
+                score.n_failed,
+                test.len()
+            );
         }
-        let truth_class: Vec<usize> = test.iter().map(|r| r.1).collect();
-        let truth_slip: Vec<f64> = test.iter().map(|r| r.2).collect();
-        let k = model.n_classes().max(n_classes);
-        let ce = if sc == Scenario::Supervised {
-            slipmap_learn::class_error_pct(&truth_class, &pred_class)
-        } else {
-            matched_class_error_pct(&truth_class, &pred_class, k)
-        };
-        let mae = slip_mae_pct(&truth_slip, &pred_slip);
-        out.insert(sc.name().to_string(), json!({"class_error_pct": round(ce, 3), "slip_mae_pct": round(mae, 3), "n_train": split, "n_test": test.len()}));
+        out.insert(
+            sc.name().to_string(),
+            json!({
+                "class_error_pct": score.class_error_pct.map(|x| round(x, 3)),
+                "slip_mae_pct": score.slip_mae_pct.map(|x| round(x, 3)),
+                "n_train": split,
+                "n_test": test.len(),
+                "failed_predictions": score.n_failed,
+            }),
+        );
     }
     Some(serde_json::Value::Object(out))
 }
@@ -562,6 +663,7 @@ pub fn build_report(
         "samples_total": all.len(),
         "samples_reloaded": n_reloaded,
         "samples_matched_to_truth": slope_err.len(),
+        "truth_bad_class": run.truth_bad_class,
         "scenarios": sc,
         "gap_closed_pct": gap,
         "gap_points": gap_points,
@@ -628,4 +730,131 @@ fn print_summary(r: &serde_json::Value) {
         f(&r["frame_ms_median"]),
         f(&r["frame_ms_p99"])
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn class_ids_are_small_non_negative_integers() {
+        assert_eq!(class_id(0.0), Some(0));
+        assert_eq!(class_id(3.0), Some(3));
+        assert_eq!(class_id(255.0), Some(255));
+        for bad in [
+            256.0,
+            1e9,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            -1.0,
+            -0.5,
+            2.5,
+            f64::from(f32::MAX),
+        ] {
+            assert_eq!(class_id(bad), None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn truth_ticks_with_corrupt_classes_are_refused() {
+        let at = |label: &str| TRUTH_SLIP_LABELS.iter().position(|l| *l == label);
+        let mut v = vec![1.0f32; TRUTH_SLIP_LABELS.len()];
+        let ci = at("class_id").expect("the simulator writes class_id");
+        v[ci] = 2.0;
+        assert_eq!(TruthTick::from_values(0, &v).map(|t| t.class), Ok(2));
+        for bad in [1e9, f32::NAN, -1.0, 0.5, 256.0] {
+            v[ci] = bad;
+            assert_eq!(
+                TruthTick::from_values(0, &v).map(|t| t.class),
+                Err(BadTick::Class),
+                "{bad}"
+            );
+        }
+        v[ci] = 1.0;
+        v[at("slip_pct").expect("slip_pct")] = f32::NAN;
+        assert_eq!(
+            TruthTick::from_values(0, &v).map(|t| t.class),
+            Err(BadTick::Value)
+        );
+        assert_eq!(
+            TruthTick::from_values(0, &[]).map(|t| t.class),
+            Err(BadTick::Value)
+        );
+    }
+
+    #[test]
+    fn failed_predictions_are_counted_and_left_out() {
+        let truth = [(0, 10.0), (0, 20.0), (1, 30.0), (1, 40.0)];
+        let predicted = [Some((1, 12.0)), None, Some((0, 30.0)), Some((0, f64::NAN))];
+        for matched in [true, false] {
+            let s = score_predictions(&truth, &predicted, matched);
+            assert_eq!((s.n_scored, s.n_failed, s.n_bad_truth), (2, 2, 0));
+            assert_eq!(s.slip_mae_pct, Some(1.0));
+            let want = if matched { 0.0 } else { 100.0 };
+            assert_eq!(s.class_error_pct, Some(want), "matched {matched}");
+        }
+        // A failed prediction carrying the old usize::MAX marker is not a panic either.
+        let s = score_predictions(&truth, &[Some((usize::MAX, 1.0)); 4], true);
+        assert_eq!((s.n_scored, s.n_failed), (0, 4));
+        assert_eq!((s.class_error_pct, s.slip_mae_pct), (None, None));
+    }
+
+    #[test]
+    fn corrupt_truth_classes_are_counted_and_left_out() {
+        let truth = [
+            (0, 10.0),
+            (1_000_000_000, 20.0),
+            (usize::MAX, 30.0),
+            (1, f64::NAN),
+            (1, 40.0),
+        ];
+        let predicted = [Some((0, 10.0)); 5];
+        for matched in [true, false] {
+            let s = score_predictions(&truth, &predicted, matched);
+            assert_eq!((s.n_scored, s.n_failed, s.n_bad_truth), (2, 0, 3));
+            assert_eq!(s.class_error_pct, Some(50.0));
+            assert_eq!(s.slip_mae_pct, Some(15.0));
+        }
+        let s = score_predictions(&[], &[], true);
+        assert_eq!((s.n_scored, s.class_error_pct), (0, None));
+    }
+
+    #[test]
+    fn scenarios_of_a_run_with_corrupt_truth_do_not_panic() {
+        use slipmap_msgs::builtin_interfaces::Time;
+        let sample = |k: i64, class: f64| SlipSample {
+            traverse_start_stamp: Time::from_nanos(k * 1_000_000_000),
+            traverse_end_stamp: Time::from_nanos(k * 1_000_000_000 + 500_000_000),
+            features: vec![class, 5.0 + k as f64],
+            slope_deg: k as f64 % 7.0,
+            slip_pct: 10.0,
+            ..Default::default()
+        };
+        let mut run = ReplayRun::default();
+        for k in 0..40 {
+            run.samples.push(sample(k, 0.0));
+            // corrupt class values in the truth (as a foreign simulator might write)
+            let c = [1e9, f64::NAN, -1.0, 2.5, 0.0][k as usize % 5];
+            run.truth_samples.push(sample(k, c));
+        }
+        let params = Params {
+            min_train_samples: 2,
+            ..Default::default()
+        };
+        // Only the valid truths (one in five) are used; whatever the learner makes of them,
+        // no panic, and every scenario scored reports its failed predictions.
+        if let Some(sc) = scenarios(&params, &run) {
+            for (name, v) in sc.as_object().expect("an object") {
+                assert_eq!(v["n_test"], 4, "{name}");
+                assert!(v["failed_predictions"].is_u64(), "{name}");
+            }
+        }
+        let dir = tempfile::tempdir().expect("tmp");
+        let pipeline = Pipeline::new(params.clone(), dir.path()).expect("pipeline");
+        let report = build_report(&params, &pipeline, &run, 0, false);
+        assert_eq!(report["samples"], 40);
+        assert!(truth_of(&run.samples[0], &run).is_none());
+        assert_eq!(truth_of(&run.samples[4], &run).map(|t| t.class), Some(0));
+    }
 }

@@ -93,6 +93,7 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
         params.cell_m,
         Wedge::default(),
     );
+    let slopes = read_slope_layers(&out, &params.grid_map_topic)?;
     let mut undecodable = 0u64;
     for m in out.messages(Some(&[topic]))? {
         let m = match m {
@@ -103,7 +104,18 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
             }
         };
         match m.decode::<OccupancyGrid>() {
-            Ok(g) => scorer.add_costmap(&costmap_frame(&g, params.cell_m)),
+            Ok(g) => {
+                let mut f = costmap_frame(&g, params.cell_m);
+                if let Some(l) = slopes.get(&f.stamp_ns) {
+                    if l.len() == f.slip_pct.len() {
+                        f.slope_deg = l
+                            .iter()
+                            .map(|v| v.is_finite().then_some(f64::from(*v)))
+                            .collect();
+                    }
+                }
+                scorer.add_costmap(&f);
+            }
             Err(_) => undecodable += 1,
         }
     }
@@ -111,6 +123,38 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
         tracing::warn!("{undecodable} {topic} messages could not be decoded (not scored)");
     }
     Ok(scorer.finish())
+}
+
+/// The `slope_deg` layer of every grid map on `topic`, by stamp, in the costmap's row-major
+/// layout (NaN = no slope); grid maps that are not square or lack the layer are skipped.
+fn read_slope_layers(
+    out: &BagReader,
+    topic: &str,
+) -> Result<std::collections::BTreeMap<i64, Vec<f32>>> {
+    let mut layers = std::collections::BTreeMap::new();
+    for m in out.messages(Some(&[topic]))? {
+        let Ok(m) = m else { break };
+        let Ok(g) = m.decode::<GridMap>() else {
+            continue;
+        };
+        let Some(k) = g.layers.iter().position(|l| l == "slope_deg") else {
+            continue;
+        };
+        let Some(a) = g.data.get(k) else { continue };
+        let n = a.layout.dim.first().map_or(0, |d| d.size as usize);
+        if n == 0 || a.data.len() != n * n {
+            continue;
+        }
+        // grid_map layout (score::grid): data[col * n + row], row = n-1-dx, col = n-1-dy.
+        let mut v = vec![f32::NAN; n * n];
+        for dy in 0..n {
+            for dx in 0..n {
+                v[dy * n + dx] = a.data[(n - 1 - dy) * n + (n - 1 - dx)];
+            }
+        }
+        layers.insert(g.header.stamp.to_nanos(), v);
+    }
+    Ok(layers)
 }
 
 /// An OccupancyGrid as a [`CostmapFrame`]; a resolution within 1e-5 m of `cell_m` (the f32 of
@@ -137,6 +181,7 @@ pub fn costmap_frame(g: &OccupancyGrid, cell_m: f64) -> CostmapFrame {
             .iter()
             .map(|v| CostmapFrame::occupancy_slip_pct(*v))
             .collect(),
+        slope_deg: Vec::new(),
     }
 }
 

@@ -3,6 +3,7 @@
 //!
 //! The definitions are [`DEFINITIONS`] (what `slipmap score --help` prints).
 
+pub mod breakdown;
 pub mod grid;
 pub mod metrics;
 pub mod report;

@@ -160,6 +160,8 @@ pub struct CostmapScore {
     pub baselines: Baselines,
     /// MAE ahead / terrain-blind MAE ahead (below 1: vision helps).
     pub mae_ratio_to_terrain_blind_ahead: Option<f64>,
+    /// Where the error ahead comes from (range bands, slope error, slope-only error).
+    pub ahead_breakdown: super::breakdown::BreakdownScore,
     /// Per terrain name (truth curves).
     pub per_class: BTreeMap<String, ClassScore>,
     /// Costmap counts.
@@ -258,6 +260,51 @@ impl CostmapScore {
             fmt(self.baselines.terrain_blind.all.mae_pct, false),
             fmt(self.baselines.constant_0.all.mae_pct, false)
         );
+        let b = &self.ahead_breakdown;
+        let bands: Vec<String> = b
+            .by_range
+            .iter()
+            .map(|r| {
+                format!(
+                    "{}-{} m {} (blind {}, slope rms {})",
+                    r.min_m,
+                    r.max_m,
+                    fmt(r.stats.mae_pct, false),
+                    fmt(r.terrain_blind_mae_pct, false),
+                    fmt(r.slope_error_deg.rms_deg, false)
+                )
+            })
+            .collect();
+        if !bands.is_empty() {
+            let _ = writeln!(s, "  MAE ahead by range: {}", bands.join("; "));
+        }
+        let sbands: Vec<String> = b
+            .by_true_slope
+            .iter()
+            .map(|r| {
+                format!(
+                    "{}..{} deg {} (blind {}, {} cells)",
+                    r.min_deg,
+                    r.max_deg,
+                    fmt(r.stats.mae_pct, false),
+                    fmt(r.terrain_blind_mae_pct, false),
+                    r.stats.cells
+                )
+            })
+            .collect();
+        if !sbands.is_empty() {
+            let _ = writeln!(s, "  MAE ahead by true slope: {}", sbands.join("; "));
+        }
+        if b.slope_error_deg.cells > 0 {
+            let _ = writeln!(
+                s,
+                "  slope ahead: bias {} deg, RMS {} deg; a perfect terrain model at these slopes: MAE {} (slipmap {} on the same cells)",
+                fmt(b.slope_error_deg.bias_deg, true),
+                fmt(b.slope_error_deg.rms_deg, false),
+                fmt(b.perfect_model_at_predicted_slope.mae_pct, false),
+                fmt(b.slipmap_on_cells_with_slope.mae_pct, false)
+            );
+        }
         let skipped = self.costmaps.skipped_outside_pose_range
             + self.costmaps.skipped_pose_gap
             + self.costmaps.skipped_out_of_order

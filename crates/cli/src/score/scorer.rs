@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 
+use super::breakdown::{AheadCell, Breakdown};
 use super::metrics::{percent, ratio, ErrorStats};
 use super::report::{
     round3, BaselineScore, Baselines, CellSkips, ClassAhead, ClassScore, CostmapCounts,
@@ -36,6 +37,9 @@ pub struct CostmapFrame {
     pub height: usize,
     /// Predicted slip (%) per cell, row-major from the origin; `None` = unknown.
     pub slip_pct: Vec<Option<f64>>,
+    /// slipmap's slope along the heading (deg) per cell, same layout (the grid map's
+    /// `slope_deg` layer); empty when the outputs have no grid map for this stamp.
+    pub slope_deg: Vec<Option<f64>>,
 }
 
 impl CostmapFrame {
@@ -82,6 +86,7 @@ struct Acc {
     seen_ahead: u64,
     known_ahead_never_seen: u64,
     classes: BTreeMap<u8, ClassAcc>,
+    breakdown: Breakdown,
     costmaps: CostmapCounts,
     images: ImageCounts,
     cells: CellSkips,
@@ -223,6 +228,18 @@ impl Scorer {
                 a.zero_ahead.add_pair(0.0, t);
                 class.ahead.add_pair(pred, t);
                 class.blind_ahead.add_pair(blind, t);
+                let slope_pair = f.slope_deg.get(i).copied().flatten().map(|p| {
+                    let at = curve.slip_at(p).clamp(COSTMAP_MIN_PCT, COSTMAP_MAX_PCT);
+                    (p, slope, at)
+                });
+                a.breakdown.add(&AheadCell {
+                    range_m: (x - base.0).hypot(y - base.1),
+                    predicted_pct: pred,
+                    truth_pct: t,
+                    true_slope_deg: slope,
+                    blind_pct: blind,
+                    slope: slope_pair,
+                });
                 if !seen.contains(seen.cell_of(x, y)) {
                     a.known_ahead_never_seen += 1;
                 }
@@ -289,6 +306,7 @@ impl Scorer {
             },
             mae_ratio_to_terrain_blind_ahead: ratio(a.ahead.mae(), a.blind_ahead.mae())
                 .map(|r| (r * 1e4).round() / 1e4),
+            ahead_breakdown: a.breakdown.finish(),
             per_class,
             costmaps: a.costmaps,
             images: a.images,

@@ -78,6 +78,7 @@ fn costmap(stamp_ns: i64, known: &[(i32, i32, f64)]) -> CostmapFrame {
         width: 40,
         height: 40,
         slip_pct,
+        slope_deg: Vec::new(),
     }
 }
 

@@ -2,17 +2,12 @@
 //! `slipmap_node --ros-args --params-file config/slipmap.yaml -p name:=value -r from:=to`.
 
 fn main() -> std::process::ExitCode {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-        tracing_subscriber::EnvFilter::new("info,rustdds=error,ros2_client=warn")
-    });
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .init();
+    slipmap_node::logging::init("info");
     match slipmap_node::run_from_args(std::env::args().skip(1)) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
+            // the whole chain of causes, `outer: inner: ...`
+            eprintln!("error: {:#}", anyhow::Error::from(e));
             std::process::ExitCode::from(1)
         }
     }

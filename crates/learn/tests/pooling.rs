@@ -1,0 +1,109 @@
+//! Partial pooling of the slip curves (`curve_pool_samples`): a class driven a few times borrows
+//! the shape of the pooled curve, a well-driven class keeps its own, and the limits are the
+//! paper's independent curves (0) and one shared curve (very large).
+#![allow(clippy::unwrap_used)]
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use slipmap_learn::*;
+
+/// The true curve of both terrains (MER gravel, % at deg), plus 6 points on terrain 1.
+fn truth_pct(class: usize, s: f64) -> f64 {
+    0.04 * s * s + 0.2 * s + if class == 1 { 6.0 } else { 0.0 }
+}
+
+/// Terrain 0: 300 samples over -5..15 deg; terrain 1: 10 samples over 0..10 deg; slip noise
+/// 4 %; features far apart so the labels are unambiguous.
+fn data(seed: u64) -> SlipDataset {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let nn = Normal::new(0.0, 1.0).unwrap();
+    let (mut f, mut y, mut z, mut l) = (vec![], vec![], vec![], vec![]);
+    for (class, n, lo, hi) in [(0usize, 300, -5.0, 15.0), (1, 10, 0.0, 10.0)] {
+        for _ in 0..n {
+            let s: f64 = rng.gen_range(lo..hi);
+            f.push(5.0 * class as f64 + 0.3 * nn.sample(&mut rng));
+            f.push(0.3 * nn.sample(&mut rng));
+            y.push(s);
+            z.push(truth_pct(class, s) + 4.0 * nn.sample(&mut rng));
+            l.push(class);
+        }
+    }
+    SlipDataset::new(2, f, y, z)
+        .unwrap()
+        .with_labels(l)
+        .unwrap()
+}
+
+/// Mean absolute error (%) of class `j`'s curve against its truth over 0..10 deg.
+fn curve_error(m: &SlipModel, j: usize) -> f64 {
+    (0..=40)
+        .map(|i| {
+            let s = 0.25 * f64::from(i);
+            (m.slip_curve_pct(j, s) - truth_pct(j, s)).abs()
+        })
+        .sum::<f64>()
+        / 41.0
+}
+
+fn fit(ds: &SlipDataset, pool: f64) -> SlipModel {
+    SlipEm::params(2)
+        .scenario(Scenario::Supervised)
+        .curve_pool_samples(pool)
+        .seed(3)
+        .fit(ds)
+        .unwrap()
+}
+
+#[test]
+fn pooling_helps_the_rarely_driven_class_and_spares_the_well_driven_one() {
+    let (mut own, mut pooled) = (0.0, 0.0);
+    let (mut big_own, mut big_pooled) = (0.0, 0.0);
+    let seeds = 0..20u64;
+    for seed in seeds.clone() {
+        let ds = data(seed);
+        let m0 = fit(&ds, 0.0);
+        let m10 = fit(&ds, 10.0);
+        own += curve_error(&m0, 1);
+        pooled += curve_error(&m10, 1);
+        big_own += curve_error(&m0, 0);
+        big_pooled += curve_error(&m10, 0);
+    }
+    let n = seeds.count() as f64;
+    let (own, pooled, big_own, big_pooled) = (own / n, pooled / n, big_own / n, big_pooled / n);
+    // 10 noisy samples fit 6 coefficients poorly; the pooled shape (level kept) does better.
+    assert!(
+        pooled < 0.75 * own,
+        "rare class: pooled {pooled:.2} vs own {own:.2}"
+    );
+    // 300 samples outweigh 10 pseudo-samples: the well-driven class barely moves.
+    assert!(
+        (big_pooled - big_own).abs() < 0.1,
+        "well-driven class: pooled {big_pooled:.2} vs own {big_own:.2}"
+    );
+}
+
+#[test]
+fn pooling_limits() {
+    let ds = data(1);
+    // 0 is the paper's fit, bit for bit.
+    let paper = SlipEm::params(2)
+        .scenario(Scenario::Supervised)
+        .seed(3)
+        .fit(&ds)
+        .unwrap();
+    assert_eq!(fit(&ds, 0.0).to_json().unwrap(), paper.to_json().unwrap());
+    // Very strong pooling: both classes share one shape, each with its own level (terrain 1
+    // is 6 points higher).
+    let m = fit(&ds, 1e4);
+    // (Read inside terrain 1's driven slopes: curves are held flat outside them.)
+    let d0 = m.slip_curve_pct(1, 3.0) - m.slip_curve_pct(0, 3.0);
+    assert!((d0 - 6.0).abs() < 2.5, "level difference {d0}");
+    for i in 3..=7 {
+        let s = f64::from(i);
+        let d = m.slip_curve_pct(1, s) - m.slip_curve_pct(0, s) - d0;
+        assert!(d.abs() < 0.05, "shape differs at {s} deg by {d}");
+    }
+    // Out of range values are rejected.
+    assert!(SlipEm::params(2).curve_pool_samples(-1.0).fit(&ds).is_err());
+}
