@@ -213,7 +213,7 @@ impl Default for Params {
             curve_slope_offset_deg: 25.0,
             curve_slope_scale_deg: 45.0,
             curve_ridge: 1e-6,
-            curve_pool_samples: 10.0,
+            curve_pool_samples: 0.0,
             seed: 7,
             min_train_samples: 20,
             retrain_every_samples: 20,
