@@ -938,53 +938,11 @@ fn m_step(
     };
     let mut a = [0.0; 64];
     let mut b = [0.0; 8];
-    // Partial pooling: each class's curve is fit as if it also had `tau` samples on the pooled
-    // curve, spread over the pooled slopes (prior precision tau * mean pooled Gram).
-    let tau = cfg.pool;
-    let mut pool_gram = [0.0; 64];
-    let mut pool_prior = [0.0; 8];
-    if fit_slip && tau > 0.0 && k > 1 {
-        let mut gz = [0.0; 8];
-        let mut nw = 0.0;
-        for j in 0..k {
-            let (_, swq, _, _, sgg, sgz, _) = st.class(j);
-            nw += swq;
-            for i in 0..p * p {
-                pool_gram[i] += sgg[i];
-            }
-            for i in 0..p {
-                gz[i] += sgz[i];
-            }
-        }
-        let mut ap = pool_gram;
-        for i in 0..p {
-            ap[i * p + i] += cfg.ridge * nw.max(1.0);
-        }
-        let mut theta_pool = gz;
-        if nw > 1.0 && cholesky_in_place(&mut ap[..p * p], p) {
-            cholesky_solve(&ap[..p * p], p, &mut theta_pool[..p]);
-            for v in pool_gram[..p * p].iter_mut() {
-                *v *= tau / nw;
-            }
-            // The level stays each class's own: the penalty is minimised over a shift of the
-            // pooled curve's constant (the last coefficient), which projects it out of S.
-            let e = p - 1;
-            let see = pool_gram[e * p + e];
-            if see > 0.0 {
-                let col: Vec<f64> = (0..p).map(|r| pool_gram[r * p + e]).collect();
-                for r in 0..p {
-                    for c in 0..p {
-                        pool_gram[r * p + c] -= col[r] * col[c] / see;
-                    }
-                }
-            }
-            for r in 0..p {
-                pool_prior[r] = (0..p).map(|c| pool_gram[r * p + c] * theta_pool[c]).sum();
-            }
-        } else {
-            pool_gram = [0.0; 64];
-        }
-    }
+    let (pool_gram, pool_prior) = if fit_slip && k > 1 {
+        pooled_prior(st, p, cfg.pool, cfg.ridge).unwrap_or(([0.0; 64], [0.0; 8]))
+    } else {
+        ([0.0; 64], [0.0; 8])
+    };
     for j in 0..k {
         let (sw, swq, sx, sxx, sgg, sgz, szz) = st.class(j);
         let nk = sw + WEIGHT_EPS;
@@ -1065,6 +1023,61 @@ fn m_step(
         params.outlier = Some(frac.clamp(OUTLIER_MIN, OUTLIER_MAX));
     }
     Ok(params)
+}
+
+/// Partial pooling of the slip curves: the prior precision `P` (p x p) and `P theta_pool` that
+/// make each class's curve fit as if it also had `tau` samples on the pooled curve, spread over
+/// the pooled slopes (`tau` times the mean pooled Gram), with the constant (the last
+/// coefficient) projected out so each class keeps its own level. `None` when `tau` is 0 or the
+/// pooled fit is degenerate.
+fn pooled_prior(st: &Stats, p: usize, tau: f64, ridge: f64) -> Option<([f64; 64], [f64; 8])> {
+    if tau <= 0.0 {
+        return None;
+    }
+    let mut gram = [0.0; 64];
+    let mut gz = [0.0; 8];
+    let mut nw = 0.0;
+    for j in 0..st.lay.k {
+        let (_, swq, _, _, sgg, sgz, _) = st.class(j);
+        nw += swq;
+        for i in 0..p * p {
+            gram[i] += sgg[i];
+        }
+        for i in 0..p {
+            gz[i] += sgz[i];
+        }
+    }
+    let mut a = gram;
+    for i in 0..p {
+        a[i * p + i] += ridge * nw.max(1.0);
+    }
+    if !(nw > 1.0 && cholesky_in_place(&mut a[..p * p], p)) {
+        return None;
+    }
+    let mut theta_pool = gz;
+    cholesky_solve(&a[..p * p], p, &mut theta_pool[..p]);
+    for v in gram[..p * p].iter_mut() {
+        *v *= tau / nw;
+    }
+    // The penalty is minimised over a shift of the pooled curve's constant: S - S e e^T S / e^T S e.
+    let e = p - 1;
+    let see = gram[e * p + e];
+    if see > 0.0 {
+        let mut col = [0.0; 8];
+        for r in 0..p {
+            col[r] = gram[r * p + e];
+        }
+        for r in 0..p {
+            for c in 0..p {
+                gram[r * p + c] -= col[r] * col[c] / see;
+            }
+        }
+    }
+    let mut prior = [0.0; 8];
+    for r in 0..p {
+        prior[r] = (0..p).map(|c| gram[r * p + c] * theta_pool[c]).sum();
+    }
+    Some((gram, prior))
 }
 
 /// Result of one EM run.

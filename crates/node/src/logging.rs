@@ -314,17 +314,24 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_shared_subscriber_drops_dds_chatter_and_limits_repeats() {
+    /// What the shared filter and a rate limiter of `window` print while `f` logs.
+    fn capture(window: Duration, f: impl FnOnce()) -> String {
         let buf = Buf::default();
         let out = buf.clone();
         let sub = tracing_subscriber::fmt()
             .with_env_filter(env_filter("info").0)
             .with_writer(move || out.clone())
             .with_ansi(false)
-            .event_format(RateLimited::new(Format::default(), REPEAT_WINDOW))
+            .event_format(RateLimited::new(Format::default(), window))
             .finish();
-        tracing::subscriber::with_default(sub, || {
+        tracing::subscriber::with_default(sub, f);
+        let bytes = buf.0.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        String::from_utf8(bytes).unwrap_or_default()
+    }
+
+    #[test]
+    fn the_shared_subscriber_drops_dds_chatter_and_limits_repeats() {
+        let text = capture(REPEAT_WINDOW, || {
             for _ in 0..100 {
                 tracing::warn!(
                     target: "rustdds::mio_source",
@@ -337,8 +344,6 @@ mod tests {
             tracing::info!(target: "slipmap_node::runtime", "status");
             tracing::info!(target: "slipmap_node::runtime", "status");
         });
-        let text = String::from_utf8(buf.0.lock().unwrap_or_else(|e| e.into_inner()).clone())
-            .unwrap_or_default();
         assert!(!text.contains("PollEventSender"), "{text}");
         assert!(!text.contains("No locators"), "{text}");
         assert_eq!(text.matches("camera stopped").count(), 1, "{text}");
@@ -349,18 +354,7 @@ mod tests {
 
     #[test]
     fn a_warning_shown_after_repeats_says_how_many_were_left_out() {
-        let buf = Buf::default();
-        let out = buf.clone();
-        let sub = tracing_subscriber::fmt()
-            .with_env_filter(env_filter("info").0)
-            .with_writer(move || out.clone())
-            .with_ansi(false)
-            .event_format(RateLimited::new(
-                Format::default(),
-                Duration::from_millis(50),
-            ))
-            .finish();
-        tracing::subscriber::with_default(sub, || {
+        let text = capture(Duration::from_millis(50), || {
             for _ in 0..5 {
                 tracing::warn!(peer = 3, "stamp in the future");
             }
@@ -368,8 +362,6 @@ mod tests {
             std::thread::sleep(Duration::from_millis(80));
             tracing::warn!(peer = 3, "stamp in the future");
         });
-        let text = String::from_utf8(buf.0.lock().unwrap_or_else(|e| e.into_inner()).clone())
-            .unwrap_or_default();
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 3, "{text}");
         assert!(lines[0].ends_with("stamp in the future peer=3"), "{text}");

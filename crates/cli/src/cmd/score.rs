@@ -3,6 +3,7 @@
 //! BAG. This file reads the bags and turns messages into the domain types of `crate::score`,
 //! where the math and the definitions live; `slipmap replay` calls [`score_bags`] too.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -71,10 +72,17 @@ pub fn outputs_file(p: &Path) -> PathBuf {
 pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<CostmapScore> {
     let out = BagReader::open(outputs).with_context(|| format!("opening {}", outputs.display()))?;
     let topic = params.costmap_topic.as_str();
+    let grid_topic = params.grid_map_topic.as_str();
+    // One pass for the last costmap stamp (how much truth to read) and the grid maps' slopes.
     let mut last_ns = None;
-    for m in out.messages(Some(&[topic]))? {
+    let mut slopes = BTreeMap::new();
+    for m in out.messages(Some(&[topic, grid_topic]))? {
         let Ok(m) = m else { break };
-        if let Ok(g) = m.decode::<OccupancyGrid>() {
+        if &*m.topic == grid_topic {
+            if let Some((t, l)) = m.decode::<GridMap>().ok().as_ref().and_then(slope_layer) {
+                slopes.insert(t, l);
+            }
+        } else if let Ok(g) = m.decode::<OccupancyGrid>() {
             let t = g.header.stamp.to_nanos();
             last_ns = Some(last_ns.map_or(t, |l: i64| l.max(t)));
         }
@@ -93,7 +101,6 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
         params.cell_m,
         Wedge::default(),
     );
-    let slopes = read_slope_layers(&out, &params.grid_map_topic)?;
     let mut undecodable = 0u64;
     for m in out.messages(Some(&[topic]))? {
         let m = match m {
@@ -125,36 +132,23 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
     Ok(scorer.finish())
 }
 
-/// The `slope_deg` layer of every grid map on `topic`, by stamp, in the costmap's row-major
-/// layout (NaN = no slope); grid maps that are not square or lack the layer are skipped.
-fn read_slope_layers(
-    out: &BagReader,
-    topic: &str,
-) -> Result<std::collections::BTreeMap<i64, Vec<f32>>> {
-    let mut layers = std::collections::BTreeMap::new();
-    for m in out.messages(Some(&[topic]))? {
-        let Ok(m) = m else { break };
-        let Ok(g) = m.decode::<GridMap>() else {
-            continue;
-        };
-        let Some(k) = g.layers.iter().position(|l| l == "slope_deg") else {
-            continue;
-        };
-        let Some(a) = g.data.get(k) else { continue };
-        let n = a.layout.dim.first().map_or(0, |d| d.size as usize);
-        if n == 0 || a.data.len() != n * n {
-            continue;
-        }
-        // grid_map layout (score::grid): data[col * n + row], row = n-1-dx, col = n-1-dy.
-        let mut v = vec![f32::NAN; n * n];
-        for dy in 0..n {
-            for dx in 0..n {
-                v[dy * n + dx] = a.data[(n - 1 - dy) * n + (n - 1 - dx)];
-            }
-        }
-        layers.insert(g.header.stamp.to_nanos(), v);
+/// A grid map's stamp and `slope_deg` layer in the costmap's row-major layout (NaN = no slope);
+/// `None` when it is not square or lacks the layer.
+fn slope_layer(g: &GridMap) -> Option<(i64, Vec<f32>)> {
+    let k = g.layers.iter().position(|l| l == "slope_deg")?;
+    let a = g.data.get(k)?;
+    let n = a.layout.dim.first().map_or(0, |d| d.size as usize);
+    if n == 0 || a.data.len() != n * n {
+        return None;
     }
-    Ok(layers)
+    // grid_map layout (score::grid): data[col * n + row], row = n-1-dx, col = n-1-dy.
+    let mut v = vec![f32::NAN; n * n];
+    for dy in 0..n {
+        for dx in 0..n {
+            v[dy * n + dx] = a.data[(n - 1 - dy) * n + (n - 1 - dx)];
+        }
+    }
+    Some((g.header.stamp.to_nanos(), v))
 }
 
 /// An OccupancyGrid as a [`CostmapFrame`]; a resolution within 1e-5 m of `cell_m` (the f32 of
