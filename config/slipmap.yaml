@@ -59,6 +59,7 @@ slipmap:
     curve_slope_scale_deg: 45.0
     curve_ridge: 0.000001
     curve_pool_samples: 0.0
+    curve_trend: true
     seed: 7
     min_train_samples: 20
     retrain_every_samples: 20

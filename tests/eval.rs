@@ -40,6 +40,12 @@ fn texton_features_on_real_photos_let_slip_supervise_the_clustering() {
         return;
     };
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
+    // Without --classes, K is the table's number of labels, and the report says so.
+    assert_eq!(r["classes"], 3);
+    assert_eq!(
+        r["classes_from"],
+        "distinct labels of the table, train and test rows"
+    );
     assert!(get(&r, "supervised", "class_error_pct") <= 10.0);
     assert!(get(&r, "automatic", "class_error_pct") <= 10.0);
     assert!(get(&r, "automatic", "slip_mae_pct") <= 1.30);

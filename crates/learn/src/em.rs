@@ -41,7 +41,7 @@ use crate::basis::Basis;
 use crate::dataset::SlipDataset;
 use crate::error::{LearnError, Result};
 use crate::linalg::{cholesky_in_place, cholesky_solve, lower_inverse};
-use crate::model::{OutlierModel, SlipModel, TerrainClass, TrainingSummary};
+use crate::model::{OutlierModel, SlipModel, SlipTrend, TerrainClass, TrainingSummary};
 use crate::nnls::nnls_gram;
 use crate::params::{ClassCount, Scenario, SlipEmParams, MAX_CLASSES, MAX_FEATURES};
 
@@ -1223,8 +1223,8 @@ fn vision_argmax(prep: &Prepared, params: &Params) -> Result<Vec<usize>> {
     dispatch!(prep.d, prep.p, go, (prep, params))
 }
 
-/// Features scaled to unit RMS per column (row-major `n x d`).
-fn scaled_features(prep: &Prepared) -> Vec<f64> {
+/// Per feature column, the factor that scales it to unit RMS (1 for a constant column).
+fn unit_rms_factors(prep: &Prepared) -> Vec<f64> {
     let (n, d) = (prep.n, prep.d);
     let mut scale = vec![0.0; d];
     for row in prep.x.chunks_exact(d) {
@@ -1232,7 +1232,7 @@ fn scaled_features(prep: &Prepared) -> Vec<f64> {
             *s += v * v;
         }
     }
-    let inv: Vec<f64> = scale
+    scale
         .iter()
         .map(|s| {
             if *s > 0.0 {
@@ -1241,11 +1241,23 @@ fn scaled_features(prep: &Prepared) -> Vec<f64> {
                 1.0
             }
         })
-        .collect();
+        .collect()
+}
+
+/// Features scaled to unit RMS per column (row-major `n x d`).
+fn scaled_features(prep: &Prepared) -> Vec<f64> {
+    let inv = unit_rms_factors(prep);
     prep.x
-        .chunks_exact(d)
+        .chunks_exact(prep.d)
         .flat_map(|r| r.iter().zip(&inv).map(|(v, s)| v * s))
         .collect()
+}
+
+/// What turns a log-likelihood of the unit-RMS features ([`scaled_features`]) into one of the
+/// features as given: the log-Jacobian of the scaling, `n * sum_a ln(factor_a)` (nats). Without
+/// it the sub-mixture search and the paper's EM would be compared in different units.
+fn scaled_to_given_ll(prep: &Prepared) -> f64 {
+    prep.n as f64 * unit_rms_factors(prep).iter().map(|f| f.ln()).sum::<f64>()
 }
 
 /// Slip-aware k-means start for the joint EM: standardised features plus `weight` times each
@@ -1504,7 +1516,53 @@ fn to_model(
         }
     }
     model.set_slope_ranges(&ranges);
+    if p.curve_trend {
+        let trend = fit_trend(&model, ds, p.ridge, all)?;
+        model.set_trend(trend)?;
+    }
     Ok(model)
+}
+
+/// The shared slip trend: the basis curve fit by least squares on every training sample,
+/// weighted by its posterior of not being an outlier; `None` when the fit is singular.
+fn fit_trend(
+    model: &SlipModel,
+    ds: &SlipDataset,
+    ridge: f64,
+    range_deg: [f64; 2],
+) -> Result<Option<SlipTrend>> {
+    let basis = model.basis();
+    let p = basis.n_coefs();
+    let k = model.n_classes();
+    let mut post = vec![0.0; k];
+    let (mut gram, mut gz) = ([0.0; 64], [0.0; 8]);
+    let mut row = [0.0; 8];
+    let mut nw = 0.0;
+    let (slope, slip) = (ds.slope_deg(), ds.slip_pct());
+    for i in 0..ds.len() {
+        model.responsibilities(ds.features_of(i), slope[i], slip[i], &mut post)?;
+        let w: f64 = post.iter().sum::<f64>().clamp(0.0, 1.0);
+        basis.row(slope[i], &mut row[..p]);
+        for r in 0..p {
+            gz[r] += w * row[r] * slip[i];
+            for c in 0..p {
+                gram[r * p + c] += w * row[r] * row[c];
+            }
+        }
+        nw += w;
+    }
+    for r in 0..p {
+        gram[r * p + r] += ridge.max(1e-9) * nw.max(1.0);
+    }
+    if !(nw > p as f64 && cholesky_in_place(&mut gram[..p * p], p)) {
+        return Ok(None);
+    }
+    cholesky_solve(&gram[..p * p], p, &mut gz[..p]);
+    let trend = SlipTrend {
+        theta: gz[..p].to_vec(),
+        slope_range_deg: range_deg,
+    };
+    Ok(trend.theta.iter().all(|v| v.is_finite()).then_some(trend))
 }
 
 /// Number of free parameters (for BIC) with `m` appearance components per class.
@@ -1813,7 +1871,7 @@ fn fit_submix(
     };
     Ok((
         to_model(prep, p, &run.params, summary, ds, Some(&found.labels))?,
-        found.ll,
+        found.ll + scaled_to_given_ll(prep),
     ))
 }
 

@@ -22,7 +22,7 @@ pub use metrics::{
     class_error_pct, hungarian, matched_class_error_pct, slip_mae_pct, slip_rmse_pct,
 };
 pub use model::{
-    FeatureSpec, OutlierModel, SlipModel, SlipPrediction, TerrainClass, TrainingSummary,
+    FeatureSpec, OutlierModel, SlipModel, SlipPrediction, SlipTrend, TerrainClass, TrainingSummary,
     MODEL_FORMAT_VERSION,
 };
 pub use params::{

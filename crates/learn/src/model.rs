@@ -48,6 +48,43 @@ pub struct TerrainClass {
     pub slope_range_deg: Option<[f64; 2]>,
 }
 
+/// The slip trend shared by all terrains: one curve fit on every training sample (outliers
+/// down-weighted), used to carry a class's curve beyond the slopes that class was driven on:
+/// terrains differ in level more reliably than a few samples at one end tell their shape.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SlipTrend {
+    /// Curve coefficients (one per basis function, then the constant; slip in %).
+    pub theta: Vec<f64>,
+    /// Slopes (deg, [min, max]) of all training samples: the trend is read inside this range.
+    pub slope_range_deg: [f64; 2],
+}
+
+impl SlipTrend {
+    /// Change of the trend's slip (%) from `from_deg` to `to_deg` (both read inside the trend's
+    /// range), kept only in the direction slip goes on real ground: up as a climb steepens,
+    /// down as a descent steepens. A trend that falls uphill or rises downhill is usually the
+    /// fitted curve's edge swinging, so the class's curve is held flat there (0).
+    pub fn rise_pct(&self, basis: &Basis, from_deg: f64, to_deg: f64) -> f64 {
+        let [lo, hi] = self.slope_range_deg;
+        let at = |s: f64| basis.eval(s.clamp(lo, hi), &self.theta);
+        let change = at(to_deg) - at(from_deg);
+        if to_deg > from_deg {
+            change.max(0.0)
+        } else {
+            change.min(0.0)
+        }
+    }
+
+    fn is_valid(&self, p: usize) -> bool {
+        let [lo, hi] = self.slope_range_deg;
+        self.theta.len() == p
+            && self.theta.iter().all(|v| v.is_finite())
+            && lo.is_finite()
+            && hi.is_finite()
+            && lo <= hi
+    }
+}
+
 /// Uniform outlier component over the training slip range, for non-modelled slip events.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OutlierModel {
@@ -130,6 +167,9 @@ struct SlipModelFile {
     outlier: Option<OutlierModel>,
     feature_spec: Option<FeatureSpec>,
     summary: TrainingSummary,
+    /// Shared slip trend (absent in models saved before it existed: curves are held flat).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    trend: Option<SlipTrend>,
 }
 
 /// A trained terrain slip model (`Clone + Send + Sync`); serialises as versioned JSON.
@@ -155,14 +195,16 @@ impl TryFrom<SlipModelFile> for SlipModel {
                 supported: MODEL_FORMAT_VERSION,
             });
         }
-        SlipModel::build(
+        let mut m = SlipModel::build(
             f.n_features,
             f.basis,
             f.classes,
             f.outlier,
             f.feature_spec,
             f.summary,
-        )
+        )?;
+        m.set_trend(f.trend)?;
+        Ok(m)
     }
 }
 
@@ -180,13 +222,40 @@ impl TerrainClass {
         }
     }
 
-    /// Slip (%) of this class's curve at `slope_deg` (clamped to the training slope range).
-    pub fn slip_at_pct(&self, basis: &Basis, slope_deg: f64) -> f64 {
-        basis.eval(self.clamp_slope_deg(slope_deg), &self.theta)
+    /// Slip (%) of this class's curve at `slope_deg`: inside the class's training slope range
+    /// the curve itself; beyond it, the curve's value at the nearest trained slope plus the
+    /// shared `trend`'s rise from there (held flat without a trend).
+    pub fn slip_at_pct(&self, basis: &Basis, trend: Option<&SlipTrend>, slope_deg: f64) -> f64 {
+        let edge = self.clamp_slope_deg(slope_deg);
+        let own = basis.eval(edge, &self.theta);
+        match trend {
+            Some(t) if edge != slope_deg => own + t.rise_pct(basis, edge, slope_deg),
+            _ => own,
+        }
     }
 }
 
 impl SlipModel {
+    /// Sets (or clears) the shared slip trend; refused when its shape or values are invalid.
+    pub fn set_trend(&mut self, trend: Option<SlipTrend>) -> Result<()> {
+        if let Some(t) = &trend {
+            if !t.is_valid(self.file.basis.n_coefs()) {
+                return Err(shape(format!(
+                    "trend: {} coefficients (want {}), finite values and a [min, max] range",
+                    t.theta.len(),
+                    self.file.basis.n_coefs()
+                )));
+            }
+        }
+        self.file.trend = trend;
+        Ok(())
+    }
+
+    /// The shared slip trend, when the model has one.
+    pub fn trend(&self) -> Option<&SlipTrend> {
+        self.file.trend.as_ref()
+    }
+
     /// Sets each class's training slope range (deg); `ranges` has one `[min, max]` per class.
     pub(crate) fn set_slope_ranges(&mut self, ranges: &[[f64; 2]]) {
         for (c, r) in self.file.classes.iter_mut().zip(ranges) {
@@ -292,6 +361,7 @@ impl SlipModel {
             outlier,
             feature_spec,
             summary,
+            trend: None,
         };
         Ok(SlipModel { file, cache })
     }
@@ -346,10 +416,9 @@ impl SlipModel {
     /// Slip (%) of class `class`'s curve at `slope_deg`, read at the nearest slope of the
     /// class's training range (0 for an unknown class).
     pub fn slip_curve_pct(&self, class: usize, slope_deg: f64) -> f64 {
-        self.file
-            .classes
-            .get(class)
-            .map_or(0.0, |c| c.slip_at_pct(&self.file.basis, slope_deg))
+        self.file.classes.get(class).map_or(0.0, |c| {
+            c.slip_at_pct(&self.file.basis, self.file.trend.as_ref(), slope_deg)
+        })
     }
 
     /// Writes `log pi_j + log N(x; mu_j, Sigma_j)` for every class into `out`.
@@ -441,7 +510,7 @@ impl SlipModel {
         let mut second = 0.0;
         let mut curve_class = 0.0;
         for (j, c) in self.file.classes.iter().enumerate() {
-            let s = c.slip_at_pct(&self.file.basis, slope_deg);
+            let s = c.slip_at_pct(&self.file.basis, self.file.trend.as_ref(), slope_deg);
             if j == class {
                 curve_class = s;
             }
@@ -562,6 +631,45 @@ mod tests {
             TrainingSummary::default(),
         )
         .unwrap()
+    }
+
+    #[test]
+    fn beyond_its_slopes_a_curve_follows_the_trend_only_where_it_falls_downhill() {
+        let mut m = toy();
+        // Class 0: slip = 2 * slope over [-4, 8] deg; trend: slip = 3 * slope over [-9, 20].
+        m.file.classes[0].theta = vec![60.0, 0.0, 0.0, 0.0, 0.0, -20.0];
+        m.set_slope_ranges(&[[-4.0, 8.0], [0.0, 1.0]]);
+        let rising = SlipTrend {
+            theta: vec![90.0, 0.0, 0.0, 0.0, 0.0, -30.0],
+            slope_range_deg: [-9.0, 20.0],
+        };
+        m.set_trend(Some(rising)).unwrap();
+        let at = |m: &SlipModel, s: f64| m.slip_curve_pct(0, s);
+        assert!((at(&m, 5.0) - 10.0).abs() < 1e-9, "inside: the class's own");
+        assert!((at(&m, 12.0) - 28.0).abs() < 1e-9, "16 + 3 x 4");
+        assert!(
+            (at(&m, 25.0) - 52.0).abs() < 1e-9,
+            "trend read up to 20 deg"
+        );
+        assert!(
+            (at(&m, -20.0) + 23.0).abs() < 1e-9,
+            "-8 - 3 x 5: falls downhill"
+        );
+        // A trend that falls uphill (rises downhill) is not followed: held.
+        let falling = SlipTrend {
+            theta: vec![-90.0, 0.0, 0.0, 0.0, 0.0, 30.0],
+            slope_range_deg: [-10.0, 20.0],
+        };
+        m.set_trend(Some(falling)).unwrap();
+        assert!((at(&m, 12.0) - 16.0).abs() < 1e-9);
+        assert!((at(&m, -6.0) + 8.0).abs() < 1e-9);
+        // Invalid trends are refused and leave the model as it was.
+        let bad = SlipTrend {
+            theta: vec![f64::NAN; 6],
+            slope_range_deg: [-10.0, 20.0],
+        };
+        assert!(m.set_trend(Some(bad)).is_err());
+        assert!((at(&m, 12.0) - 16.0).abs() < 1e-9);
     }
 
     #[test]

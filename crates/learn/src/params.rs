@@ -142,6 +142,10 @@ pub struct SlipEmParams {
     /// this many samples lying on the curve of all classes pooled, spread over the pooled slopes
     /// (default 0: the paper's independent curves).
     pub curve_pool_samples: f64,
+    /// Carry each class's curve beyond its own training slopes along the trend of all classes
+    /// (a curve fit on every sample; followed where it rises uphill or falls downhill) instead of
+    /// holding it flat (default on; training is unchanged, only the model's curves beyond).
+    pub curve_trend: bool,
     /// Added to the diagonal of every feature covariance (default 1e-6).
     pub cov_reg: f64,
     /// Floor of every slip residual variance (%^2, default 1e-2).
@@ -180,6 +184,7 @@ impl Default for SlipEmParams {
             nonneg: false,
             ridge: 1e-6,
             curve_pool_samples: 0.0,
+            curve_trend: true,
             cov_reg: 1e-6,
             var_floor_pct2: 1e-2,
             outlier: true,
@@ -234,6 +239,8 @@ impl SlipEmParams {
         ridge: f64,
         /// Sets the partial pooling of the slip curves (samples).
         curve_pool_samples: f64,
+        /// Turns the shared-trend extension of the curves on or off.
+        curve_trend: bool,
         /// Sets the covariance regulariser.
         cov_reg: f64,
         /// Sets the slip variance floor (%^2).

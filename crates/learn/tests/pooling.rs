@@ -3,47 +3,14 @@
 //! paper's independent curves (0) and one shared curve (very large).
 #![allow(clippy::unwrap_used)]
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+mod common;
+
+use common::{curve_error, two_terrains};
 use slipmap_learn::*;
 
-/// The true curve of both terrains (MER gravel, % at deg), plus 6 points on terrain 1.
-fn truth_pct(class: usize, s: f64) -> f64 {
-    0.04 * s * s + 0.2 * s + if class == 1 { 6.0 } else { 0.0 }
-}
-
-/// Terrain 0: 300 samples over -5..15 deg; terrain 1: 10 samples over 0..10 deg; slip noise
-/// 4 %; features far apart so the labels are unambiguous.
+/// Terrain 0: 300 samples over -5..15 deg; terrain 1: 10 samples over 0..10 deg; slip noise 4 %.
 fn data(seed: u64) -> SlipDataset {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let nn = Normal::new(0.0, 1.0).unwrap();
-    let (mut f, mut y, mut z, mut l) = (vec![], vec![], vec![], vec![]);
-    for (class, n, lo, hi) in [(0usize, 300, -5.0, 15.0), (1, 10, 0.0, 10.0)] {
-        for _ in 0..n {
-            let s: f64 = rng.gen_range(lo..hi);
-            f.push(5.0 * class as f64 + 0.3 * nn.sample(&mut rng));
-            f.push(0.3 * nn.sample(&mut rng));
-            y.push(s);
-            z.push(truth_pct(class, s) + 4.0 * nn.sample(&mut rng));
-            l.push(class);
-        }
-    }
-    SlipDataset::new(2, f, y, z)
-        .unwrap()
-        .with_labels(l)
-        .unwrap()
-}
-
-/// Mean absolute error (%) of class `j`'s curve against its truth over 0..10 deg.
-fn curve_error(m: &SlipModel, j: usize) -> f64 {
-    (0..=40)
-        .map(|i| {
-            let s = 0.25 * f64::from(i);
-            (m.slip_curve_pct(j, s) - truth_pct(j, s)).abs()
-        })
-        .sum::<f64>()
-        / 41.0
+    two_terrains(seed, [(300, -5.0, 15.0), (10, 0.0, 10.0)], 4.0)
 }
 
 fn fit(ds: &SlipDataset, pool: f64) -> SlipModel {
@@ -64,10 +31,10 @@ fn pooling_helps_the_rarely_driven_class_and_spares_the_well_driven_one() {
         let ds = data(seed);
         let m0 = fit(&ds, 0.0);
         let m10 = fit(&ds, 10.0);
-        own += curve_error(&m0, 1);
-        pooled += curve_error(&m10, 1);
-        big_own += curve_error(&m0, 0);
-        big_pooled += curve_error(&m10, 0);
+        own += curve_error(&m0, 1, 0.0, 10.0);
+        pooled += curve_error(&m10, 1, 0.0, 10.0);
+        big_own += curve_error(&m0, 0, 0.0, 10.0);
+        big_pooled += curve_error(&m10, 0, 0.0, 10.0);
     }
     let n = seeds.count() as f64;
     let (own, pooled, big_own, big_pooled) = (own / n, pooled / n, big_own / n, big_pooled / n);

@@ -165,3 +165,52 @@ fn warm_start_and_bad_component_counts() {
     let m = SlipEm::params(3).seed(1).fit(&small).unwrap();
     assert_eq!(m.summary().appearance_components, 1);
 }
+
+/// `simulate_table1` with every feature multiplied by `factor`.
+fn table1_in_units(n: usize, seed: u64, factor: f64) -> SlipDataset {
+    let ds = simulate_table1(n, seed);
+    let x = ds.features().iter().map(|v| v * factor).collect();
+    SlipDataset::new(2, x, ds.slope_deg().to_vec(), ds.slip_pct().to_vec()).unwrap()
+}
+
+#[test]
+fn the_selection_does_not_depend_on_the_units_of_the_features() {
+    // Table I's features spread about 0.03: 0.25x gives <= 0.01, 4000x >= 100. The class
+    // search scores its fits on unit-RMS features, the paper's EM on the features as given;
+    // both must be compared on one scale or the units pick the winner.
+    for seed in 0..3u64 {
+        let fit = |factor: f64| {
+            let ds = table1_in_units(400, seed, factor);
+            let m = SlipEm::params(3)
+                .classes(ClassCount::Auto { min: 1, max: 4 })
+                .cov_reg(1e-12)
+                .seed(seed)
+                .fit(&ds)
+                .unwrap();
+            let classes: Vec<usize> = (0..ds.len())
+                .map(|i| {
+                    m.predict(ds.features_of(i), ds.slope_deg()[i])
+                        .unwrap()
+                        .class
+                })
+                .collect();
+            (m, classes)
+        };
+        let (small, small_classes) = fit(0.25);
+        let (large, large_classes) = fit(4000.0);
+        let (ss, ls) = (small.summary(), large.summary());
+        assert_eq!(
+            (small.n_classes(), ss.appearance_components),
+            (large.n_classes(), ls.appearance_components),
+            "seed {seed}: (K, components) differ between small and large units"
+        );
+        assert_eq!(ss.appearance_components, 1, "seed {seed}: Gaussian terrain");
+        assert_eq!(small.n_classes(), 3, "seed {seed}: Table I has 3 terrains");
+        // The same classes, up to their order.
+        let differ = matched_class_error_pct(&small_classes, &large_classes, 3);
+        assert!(
+            differ <= 2.0,
+            "seed {seed}: {differ:.1} % of samples change class"
+        );
+    }
+}

@@ -132,6 +132,9 @@ pub struct Params {
     /// had this many samples on the shape of all classes pooled, keeping its own level (0: the
     /// paper's independent curves).
     pub curve_pool_samples: f64,
+    /// Carry each terrain's slip curve beyond the slopes it was driven on along the trend of
+    /// all terrains (where that trend rises uphill or falls downhill) instead of holding it flat.
+    pub curve_trend: bool,
     /// Seed of every random number generator in the pipeline.
     pub seed: i64,
     /// Least samples before the first training.
@@ -214,6 +217,7 @@ impl Default for Params {
             curve_slope_scale_deg: 45.0,
             curve_ridge: 1e-6,
             curve_pool_samples: 0.0,
+            curve_trend: true,
             seed: 7,
             min_train_samples: 20,
             retrain_every_samples: 20,

@@ -71,6 +71,13 @@ pub fn run(args: Args) -> Result<()> {
     }
     let n_labels = table.label_names.len();
     let classes = args.fit.class_count(n_labels)?;
+    // Where K came from: the unsupervised and automatic scenarios are told the number of
+    // terrains when --classes is not given, which they could not know on a robot.
+    let classes_from = match (&args.fit.classes, n_labels) {
+        (Some(_), _) => "--classes",
+        (None, 0) => "default",
+        (None, _) => "distinct labels of the table, train and test rows",
+    };
     if scenarios.contains(&Scenario::Supervised) && !table.has_label {
         bail!(
             "{}: line 1, column `label`: the supervised scenario needs a label column",
@@ -201,7 +208,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     let seconds = started.elapsed().as_secs_f64();
     println!(
-        "{} ({} runs, features {}, classes {})",
+        "{} ({} runs, features {}, classes {} from {classes_from})",
         table.path.display(),
         per_run.len(),
         args.features.name(),
@@ -247,6 +254,7 @@ pub fn run(args: Args) -> Result<()> {
             "dataset": table.path.display().to_string(),
             "features": args.features.name(),
             "classes": classes_json,
+            "classes_from": classes_from,
             "runs": per_run.len(),
             "scenarios": sc_json,
             "gap_closed_pct": gap.map_or(serde_json::Value::Null, |(a, b)| serde_json::json!({"slip_mae": num(a), "class_error": num(b)})),

@@ -621,10 +621,12 @@ pub fn build_report(
 ) -> serde_json::Value {
     let mut slope_err = Vec::new();
     let mut slip_err = Vec::new();
+    let mut curve_err = Vec::new();
     for s in &run.samples {
         if let Some(t) = truth_of(s, run) {
             slope_err.push(s.slope_deg - t.slope_deg);
             slip_err.push(s.slip_pct - t.slip_pct);
+            curve_err.push(s.slip_pct - t.curve_pct);
         }
     }
     let all = pipeline.samples();
@@ -659,6 +661,8 @@ pub fn build_report(
         "slope_rms_deg": rms(&slope_err).map(|x| round(x, 3)),
         "slope_bias_deg": mean(&slope_err).map(|x| round(x, 3)),
         "slip_measurement_rms_pct": rms(&slip_err).map(|x| round(x, 3)),
+        "slip_measurement_bias_pct": mean(&slip_err).map(|x| round(x, 3)),
+        "slip_vs_curve_bias_pct": mean(&curve_err).map(|x| round(x, 3)),
         "samples": run.samples.len(),
         "samples_total": all.len(),
         "samples_reloaded": n_reloaded,
