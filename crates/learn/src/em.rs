@@ -1577,8 +1577,8 @@ fn n_free_params(k: usize, m: usize, d: usize, p: usize, slip: bool, outlier: bo
 
 /// Trains one scenario with a fixed class count; returns the model, its training
 /// log-likelihood and free-parameter count. The automatic scenario with `sub_components > 1`
-/// also runs the sub-mixture search for 2..=M components per class and keeps the fit of lowest
-/// BIC (one Gaussian per class wins where the appearance really is Gaussian).
+/// and `k >= 2` also runs the sub-mixture search for 2..=M components per class and keeps the
+/// fit of lowest BIC (one Gaussian per class wins where the appearance really is Gaussian).
 fn fit_k(
     prep: &Prepared,
     p: &SlipEmParams,
@@ -1590,7 +1590,9 @@ fn fit_k(
     let ln_n = (prep.n as f64).ln();
     let m_max = sub_components(p, prep.n, k);
     let paper = fit_k_paper(prep, p, ds, k).map(|(model, ll)| (model, ll, 1));
-    if !automatic || m_max <= 1 || p.init_labels.is_some() {
+    // The search labels classes: with one class there is nothing to label, and its likelihood
+    // would reward an appearance density (M Gaussians) that the saved model (one) does not have.
+    if !automatic || m_max <= 1 || k < 2 || p.init_labels.is_some() {
         return paper.map(|(mut model, ll, _)| {
             model.summary_mut().appearance_components = 1;
             model.summary_mut().fit_bic = -2.0 * ll + np(1) as f64 * ln_n;

@@ -214,3 +214,26 @@ fn the_selection_does_not_depend_on_the_units_of_the_features() {
         );
     }
 }
+
+#[test]
+fn one_class_is_never_a_sub_mixture() {
+    // Clumpy appearance: a 1-class sub-mixture models the clumps far better than one Gaussian,
+    // but the saved model has one Gaussian, and one class has nothing to label. Under K by BIC
+    // that fit used to win over real terrain classes.
+    let (x, y, z, _, _) = clumpy_terrain(600, 3);
+    let ds = SlipDataset::new(2, x, y, z).unwrap();
+    let one = SlipEm::params(1).seed(2).fit(&ds).unwrap();
+    let paper = SlipEm::params(1)
+        .seed(2)
+        .sub_components(1)
+        .fit(&ds)
+        .unwrap();
+    assert_eq!(one.summary().appearance_components, 1);
+    assert_eq!(one.to_json().unwrap(), paper.to_json().unwrap());
+    let auto = SlipEm::params(3)
+        .classes(ClassCount::Auto { min: 1, max: 4 })
+        .seed(2)
+        .fit(&ds)
+        .unwrap();
+    assert!(auto.n_classes() >= 2, "K = {}", auto.n_classes());
+}
