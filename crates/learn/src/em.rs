@@ -1517,52 +1517,47 @@ fn to_model(
     }
     model.set_slope_ranges(&ranges);
     if p.curve_trend {
-        let trend = fit_trend(&model, ds, p.ridge, all)?;
+        let trend = fit_trend(model.basis(), ds, p.ridge, all);
         model.set_trend(trend)?;
     }
     Ok(model)
 }
 
-/// The shared slip trend: the basis curve fit by least squares on every training sample,
-/// weighted by its posterior of not being an outlier; `None` when the fit is singular.
+/// The shared slip trend: the basis curve fit by (ridge) least squares on every training
+/// sample, all weighted alike; `None` when the fit is singular. (Down-weighting outliers by their
+/// posterior is not done: it was not measured.)
 fn fit_trend(
-    model: &SlipModel,
+    basis: &Basis,
     ds: &SlipDataset,
     ridge: f64,
     range_deg: [f64; 2],
-) -> Result<Option<SlipTrend>> {
-    let basis = model.basis();
+) -> Option<SlipTrend> {
     let p = basis.n_coefs();
-    let k = model.n_classes();
-    let mut post = vec![0.0; k];
     let (mut gram, mut gz) = ([0.0; 64], [0.0; 8]);
     let mut row = [0.0; 8];
-    let mut nw = 0.0;
     let (slope, slip) = (ds.slope_deg(), ds.slip_pct());
-    for i in 0..ds.len() {
-        model.responsibilities(ds.features_of(i), slope[i], slip[i], &mut post)?;
-        let w: f64 = post.iter().sum::<f64>().clamp(0.0, 1.0);
-        basis.row(slope[i], &mut row[..p]);
+    for (y, z) in slope.iter().zip(slip) {
+        basis.row(*y, &mut row[..p]);
         for r in 0..p {
-            gz[r] += w * row[r] * slip[i];
+            gz[r] += row[r] * z;
             for c in 0..p {
-                gram[r * p + c] += w * row[r] * row[c];
+                gram[r * p + c] += row[r] * row[c];
             }
         }
-        nw += w;
     }
+    let n = ds.len() as f64;
     for r in 0..p {
-        gram[r * p + r] += ridge.max(1e-9) * nw.max(1.0);
+        gram[r * p + r] += ridge.max(1e-9) * n.max(1.0);
     }
-    if !(nw > p as f64 && cholesky_in_place(&mut gram[..p * p], p)) {
-        return Ok(None);
+    if !(n > p as f64 && cholesky_in_place(&mut gram[..p * p], p)) {
+        return None;
     }
     cholesky_solve(&gram[..p * p], p, &mut gz[..p]);
     let trend = SlipTrend {
         theta: gz[..p].to_vec(),
         slope_range_deg: range_deg,
     };
-    Ok(trend.theta.iter().all(|v| v.is_finite()).then_some(trend))
+    trend.theta.iter().all(|v| v.is_finite()).then_some(trend)
 }
 
 /// Number of free parameters (for BIC) with `m` appearance components per class.

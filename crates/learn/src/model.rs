@@ -48,8 +48,8 @@ pub struct TerrainClass {
     pub slope_range_deg: Option<[f64; 2]>,
 }
 
-/// The slip trend shared by all terrains: one curve fit on every training sample (outliers
-/// down-weighted), used to carry a class's curve beyond the slopes that class was driven on:
+/// The slip trend shared by all terrains: one least-squares curve fit on every training sample,
+/// used to carry a class's curve beyond the slopes that class was driven on:
 /// terrains differ in level more reliably than a few samples at one end tell their shape.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SlipTrend {
