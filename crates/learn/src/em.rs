@@ -1246,18 +1246,23 @@ fn unit_rms_factors(prep: &Prepared) -> Vec<f64> {
 
 /// Features scaled to unit RMS per column (row-major `n x d`).
 fn scaled_features(prep: &Prepared) -> Vec<f64> {
-    let inv = unit_rms_factors(prep);
-    prep.x
-        .chunks_exact(prep.d)
-        .flat_map(|r| r.iter().zip(&inv).map(|(v, s)| v * s))
-        .collect()
+    scaled_features_and_ll_shift(prep).0
 }
 
-/// What turns a log-likelihood of the unit-RMS features ([`scaled_features`]) into one of the
-/// features as given: the log-Jacobian of the scaling, `n * sum_a ln(factor_a)` (nats). Without
-/// it the sub-mixture search and the paper's EM would be compared in different units.
-fn scaled_to_given_ll(prep: &Prepared) -> f64 {
-    prep.n as f64 * unit_rms_factors(prep).iter().map(|f| f.ln()).sum::<f64>()
+/// [`scaled_features`] and what turns a log-likelihood of them into one of the features as
+/// given: the log-Jacobian of the scaling, `n * sum_a ln(factor_a)` (nats). Without it the
+/// sub-mixture search and the paper's EM would be compared in different units.
+fn scaled_features_and_ll_shift(prep: &Prepared) -> (Vec<f64>, f64) {
+    let inv = unit_rms_factors(prep);
+    let scaled = prep
+        .x
+        .chunks_exact(prep.d)
+        .flat_map(|r| r.iter().zip(&inv).map(|(v, s)| v * s))
+        .collect();
+    (
+        scaled,
+        prep.n as f64 * inv.iter().map(|f| f.ln()).sum::<f64>(),
+    )
 }
 
 /// Slip-aware k-means start for the joint EM: standardised features plus `weight` times each
@@ -1505,39 +1510,33 @@ fn to_model(
             r[1] = r[1].max(slope[i]);
         }
     }
-    let all = slope
-        .iter()
-        .fold([f64::INFINITY, f64::NEG_INFINITY], |r, s| {
-            [r[0].min(*s), r[1].max(*s)]
-        });
+    let all = slope_span_deg(slope);
     for r in &mut ranges {
         if r[0] > r[1] {
             *r = all;
         }
     }
     model.set_slope_ranges(&ranges);
-    if p.curve_trend {
-        let trend = fit_trend(model.basis(), ds, p.ridge, all);
-        model.set_trend(trend)?;
-    }
     Ok(model)
 }
 
+/// `[min, max]` of the slopes (deg); `[inf, -inf]` when empty.
+fn slope_span_deg(slope: &[f64]) -> [f64; 2] {
+    slope
+        .iter()
+        .fold([f64::INFINITY, f64::NEG_INFINITY], |r, s| {
+            [r[0].min(*s), r[1].max(*s)]
+        })
+}
+
 /// The shared slip trend: the basis curve fit by (ridge) least squares on every training
-/// sample, all weighted alike; `None` when the fit is singular. (Down-weighting outliers by their
-/// posterior is not done: it was not measured.)
-fn fit_trend(
-    basis: &Basis,
-    ds: &SlipDataset,
-    ridge: f64,
-    range_deg: [f64; 2],
-) -> Option<SlipTrend> {
-    let p = basis.n_coefs();
+/// sample (the prepared design rows), all weighted alike, read over `range_deg`; `None` when the
+/// fit is singular. (Down-weighting outliers by their posterior is not done: it was not
+/// measured.) It depends on the samples only, so it is fit once per training, not per candidate.
+fn fit_trend(prep: &Prepared, ridge: f64, range_deg: [f64; 2]) -> Option<SlipTrend> {
+    let p = prep.p;
     let (mut gram, mut gz) = ([0.0; 64], [0.0; 8]);
-    let mut row = [0.0; 8];
-    let (slope, slip) = (ds.slope_deg(), ds.slip_pct());
-    for (y, z) in slope.iter().zip(slip) {
-        basis.row(*y, &mut row[..p]);
+    for (row, z) in prep.g.chunks_exact(p).zip(&prep.z) {
         for r in 0..p {
             gz[r] += row[r] * z;
             for c in 0..p {
@@ -1545,7 +1544,7 @@ fn fit_trend(
             }
         }
     }
-    let n = ds.len() as f64;
+    let n = prep.n as f64;
     for r in 0..p {
         gram[r * p + r] += ridge.max(1e-9) * n.max(1.0);
     }
@@ -1868,7 +1867,7 @@ fn fit_submix(
     };
     Ok((
         to_model(prep, p, &run.params, summary, ds, Some(&found.labels))?,
-        found.ll + scaled_to_given_ll(prep),
+        found.ll + input.ll_to_given,
     ))
 }
 
@@ -1884,18 +1883,27 @@ enum Init<'a> {
 /// Trains a model with checked parameters (see the module docs).
 pub(crate) fn fit(p: &SlipEmParams, ds: &SlipDataset) -> Result<SlipModel> {
     let prep = Prepared::new(ds, &p.basis)?;
+    let mut model = fit_classes(&prep, p, ds)?;
+    if p.curve_trend {
+        model.set_trend(fit_trend(&prep, p.ridge, slope_span_deg(ds.slope_deg())))?;
+    }
+    Ok(model)
+}
+
+/// The model of [`fit`] before its trend: one class count, or the count of lowest BIC.
+fn fit_classes(prep: &Prepared, p: &SlipEmParams, ds: &SlipDataset) -> Result<SlipModel> {
     let label_k = || ds.labels().map(|l| l.iter().max().map_or(1, |m| m + 1));
     match p.classes {
-        ClassCount::Fixed(k) => Ok(fit_k(&prep, p, ds, k)?.0),
+        ClassCount::Fixed(k) => Ok(fit_k(prep, p, ds, k)?.0),
         ClassCount::Auto { min, max } => {
             if p.scenario == Scenario::Supervised {
                 let k = label_k().ok_or(LearnError::MissingLabels)?;
-                return Ok(fit_k(&prep, p, ds, k)?.0);
+                return Ok(fit_k(prep, p, ds, k)?.0);
             }
             let mut best: Option<(f64, SlipModel)> = None;
             let mut table = Vec::new();
             for k in min..=max.min(prep.n) {
-                let (model, ll, np) = fit_k(&prep, p, ds, k)?;
+                let (model, ll, np) = fit_k(prep, p, ds, k)?;
                 let bic = -2.0 * ll + np as f64 * (prep.n as f64).ln();
                 table.push((k, bic));
                 if best.as_ref().is_none_or(|(b, _)| bic < *b) {

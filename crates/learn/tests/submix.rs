@@ -187,12 +187,11 @@ fn the_selection_does_not_depend_on_the_units_of_the_features() {
                 .seed(seed)
                 .fit(&ds)
                 .unwrap();
-            let classes: Vec<usize> = (0..ds.len())
-                .map(|i| {
-                    m.predict(ds.features_of(i), ds.slope_deg()[i])
-                        .unwrap()
-                        .class
-                })
+            let classes: Vec<usize> = m
+                .predict_dataset(&ds)
+                .unwrap()
+                .iter()
+                .map(|p| p.class)
                 .collect();
             (m, classes)
         };

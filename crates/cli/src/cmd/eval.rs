@@ -70,14 +70,9 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let n_labels = table.label_names.len();
-    let classes = args.fit.class_count(n_labels)?;
-    // Where K came from: the unsupervised and automatic scenarios are told the number of
-    // terrains when --classes is not given, which they could not know on a robot.
-    let classes_from = match (&args.fit.classes, n_labels) {
-        (Some(_), _) => "--classes",
-        (None, 0) => "default",
-        (None, _) => "distinct labels of the table, train and test rows",
-    };
+    // Where K came from is reported: without --classes the unsupervised and automatic
+    // scenarios are told the number of terrains, which they could not know on a robot.
+    let (classes, classes_from) = args.fit.class_count(n_labels)?;
     if scenarios.contains(&Scenario::Supervised) && !table.has_label {
         bail!(
             "{}: line 1, column `label`: the supervised scenario needs a label column",

@@ -63,7 +63,7 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let n_labels = table.label_names.len();
-    let classes = args.fit.class_count(n_labels)?;
+    let (classes, _) = args.fit.class_count(n_labels)?;
     if let ClassCount::Fixed(k) = classes {
         if rows.len() < k {
             bail!(
@@ -162,12 +162,19 @@ pub struct FitArgs {
 }
 
 impl FitArgs {
-    /// The class count from `--classes`, else the number of distinct labels (else 3).
-    pub fn class_count(&self, n_labels: usize) -> Result<ClassCount> {
+    /// The class count from `--classes`, else the number of distinct labels (else 3), and where
+    /// it came from (`--classes`, the table's labels, `default`).
+    pub fn class_count(&self, n_labels: usize) -> Result<(ClassCount, &'static str)> {
         Ok(match &self.classes {
-            Some(c) => c.parse().map_err(|e| anyhow!("--classes: {e}"))?,
-            None if n_labels > 0 => ClassCount::Fixed(n_labels),
-            None => ClassCount::Fixed(3),
+            Some(c) => (
+                c.parse().map_err(|e| anyhow!("--classes: {e}"))?,
+                "--classes",
+            ),
+            None if n_labels > 0 => (
+                ClassCount::Fixed(n_labels),
+                "distinct labels of the table, train and test rows",
+            ),
+            None => (ClassCount::Fixed(3), "default"),
         })
     }
 }

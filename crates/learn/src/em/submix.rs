@@ -27,8 +27,8 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::{
-    argmax, kmeans_core, restart_rng, scaled_features, slope_median_residuals, Prepared,
-    OUTLIER_MAX, OUTLIER_MIN,
+    argmax, kmeans_core, restart_rng, scaled_features_and_ll_shift, slope_median_residuals,
+    Prepared, OUTLIER_MAX, OUTLIER_MIN,
 };
 use crate::error::{LearnError, Result};
 use crate::linalg::{cholesky_in_place, cholesky_solve, lower_inverse};
@@ -111,6 +111,8 @@ pub(crate) struct SubmixFit {
 pub(crate) struct SearchInput {
     /// Standardised `n x d` features.
     scaled: Vec<f64>,
+    /// Added to a log-likelihood of `scaled` to make it one of the features as given (nats).
+    pub(crate) ll_to_given: f64,
     /// 1 / sigma^2 of slip against the slope-neighbour median (robust sigma, %).
     inv_s2: f64,
     /// An additional start: the warm-start model's class of every sample.
@@ -121,8 +123,10 @@ impl SearchInput {
     /// Computes the shared input of the samples `prep` (slopes `slope_deg`).
     pub(crate) fn new(prep: &Prepared, slope_deg: &[f64], extra: Option<Vec<usize>>) -> Self {
         let (_, sigma) = slope_median_residuals(prep, slope_deg);
+        let (scaled, ll_to_given) = scaled_features_and_ll_shift(prep);
         SearchInput {
-            scaled: scaled_features(prep),
+            scaled,
+            ll_to_given,
             inv_s2: 1.0 / sigma.max(1e-3).powi(2),
             extra,
         }
