@@ -74,7 +74,13 @@ fn replay_end_to_end_and_deterministic() {
     };
     let tmp = tempfile::tempdir().unwrap();
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    let o = replay(bag, &a, None, &["--no-timing"]);
+    let table = tmp.path().join("samples.csv");
+    let o = replay(
+        bag,
+        &a,
+        None,
+        &["--no-timing", "--table", table.to_str().unwrap()],
+    );
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("slope RMS"), "summary printed: {stdout}");
     replay(bag, &b, None, &["--no-timing"]);
@@ -101,6 +107,18 @@ fn replay_end_to_end_and_deterministic() {
     ] {
         assert!(a.join(f).is_file(), "{f} written");
     }
+    // The sample table: one row per sample with its truth, readable by `slipmap eval`.
+    let text = std::fs::read_to_string(&table).unwrap();
+    let header = text.lines().next().unwrap();
+    assert!(header.starts_with("run,split,slope_deg,slip_pct,label,slip_true_pct,f0"));
+    let rows = text.lines().count() as u64 - 1;
+    assert_eq!(rows, r["samples_matched_to_truth"].as_u64().unwrap());
+    let mut c = Command::new(slipmap_bin());
+    c.args(["eval", "--scenarios", "supervised", "--log", "warn"])
+        .arg(&table);
+    let o = output_ok(&mut c, "eval of the replay's table");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("supervised"), "{out}");
     // Determinism.
     let ma = std::fs::read(a.join("outputs.mcap")).unwrap();
     let mb = std::fs::read(b.join("outputs.mcap")).unwrap();

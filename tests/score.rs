@@ -96,6 +96,12 @@ fn replay_scores_its_costmaps_and_score_agrees() {
     );
     for name in ["gravel", "sand"] {
         assert!(c["per_class"][name].is_object(), "per_class.{name}");
+        // The grid map's terrain_class layer is read: every known cell ahead has its class.
+        let by = c["per_class"][name]["ahead"]["by_learnt_class"]
+            .as_object()
+            .unwrap();
+        let n: u64 = by.values().map(|v| v["cells"].as_u64().unwrap()).sum();
+        assert_eq!(n, c["per_class"][name]["ahead"]["cells"].as_u64().unwrap());
     }
     // The prediction is registered with the truth: over all known cells it beats always-0 by a
     // wide margin (measured 2.2 vs 11.6 % on this bag).

@@ -8,6 +8,7 @@ pub mod node;
 pub mod play;
 pub mod predict;
 pub mod replay;
+pub mod replay_table;
 pub mod score;
 pub mod sim;
 pub mod stereo;

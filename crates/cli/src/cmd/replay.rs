@@ -55,6 +55,10 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Also write the samples as a sample table (CSV for `slipmap eval`/`train`), with the true
+    /// terrain and noise-free slip when the bag has the simulator's truth
+    #[arg(long, value_name = "FILE")]
+    pub table: Option<PathBuf>,
 }
 
 /// Loads params from a file plus overrides (shared with the bench).
@@ -285,6 +289,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         !args.quiet,
     )?;
     writer.finish()?;
+    if let Some(path) = &args.table {
+        let n = super::replay_table::write_table(path, &run)?;
+        tracing::info!("wrote {n} samples to {}", path.display());
+    }
     let costmap = score_costmaps(&args.bag, &out_bag, &params, &run);
     let mut report = build_report(&params, &pipeline, &run, n_reloaded, !args.no_timing);
     if let Some(r) = report.as_object_mut() {

@@ -75,12 +75,13 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
     let grid_topic = params.grid_map_topic.as_str();
     // One pass for the last costmap stamp (how much truth to read) and the grid maps' slopes.
     let mut last_ns = None;
-    let mut slopes = BTreeMap::new();
+    let mut layers = BTreeMap::new();
     for m in out.messages(Some(&[topic, grid_topic]))? {
         let Ok(m) = m else { break };
         if &*m.topic == grid_topic {
-            if let Some((t, l)) = m.decode::<GridMap>().ok().as_ref().and_then(slope_layer) {
-                slopes.insert(t, l);
+            if let Ok(g) = m.decode::<GridMap>() {
+                let l = [grid_layer(&g, "slope_deg"), grid_layer(&g, "terrain_class")];
+                layers.insert(g.header.stamp.to_nanos(), l);
             }
         } else if let Ok(g) = m.decode::<OccupancyGrid>() {
             let t = g.header.stamp.to_nanos();
@@ -113,11 +114,22 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
         match m.decode::<OccupancyGrid>() {
             Ok(g) => {
                 let mut f = costmap_frame(&g, params.cell_m);
-                if let Some(l) = slopes.get(&f.stamp_ns) {
-                    if l.len() == f.slip_pct.len() {
-                        f.slope_deg = l
-                            .iter()
+                if let Some([slope, class]) = layers.get(&f.stamp_ns) {
+                    let n = f.slip_pct.len();
+                    let finite = |l: &[f32]| -> Vec<Option<f64>> {
+                        l.iter()
                             .map(|v| v.is_finite().then_some(f64::from(*v)))
+                            .collect()
+                    };
+                    if let Some(l) = slope.as_deref().filter(|l| l.len() == n) {
+                        f.slope_deg = finite(l);
+                    }
+                    if let Some(l) = class.as_deref().filter(|l| l.len() == n) {
+                        // A class id is a small whole number; anything else is no class.
+                        f.learnt_class = finite(l)
+                            .into_iter()
+                            .map(|v| v.filter(|c| *c >= 0.0 && *c < 256.0 && c.fract() == 0.0))
+                            .map(|v| v.map(|c| c as u8))
                             .collect();
                     }
                 }
@@ -132,10 +144,10 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
     Ok(scorer.finish())
 }
 
-/// A grid map's stamp and `slope_deg` layer in the costmap's row-major layout (NaN = no slope);
-/// `None` when it is not square or lacks the layer.
-fn slope_layer(g: &GridMap) -> Option<(i64, Vec<f32>)> {
-    let k = g.layers.iter().position(|l| l == "slope_deg")?;
+/// A grid map's layer `name` (`slope_deg`, `terrain_class`) in the costmap's row-major layout
+/// (NaN = no value); `None` when it is not square or lacks the layer.
+fn grid_layer(g: &GridMap, name: &str) -> Option<Vec<f32>> {
+    let k = g.layers.iter().position(|l| l == name)?;
     let a = g.data.get(k)?;
     let n = a.layout.dim.first().map_or(0, |d| d.size as usize);
     if n == 0 || a.data.len() != n * n {
@@ -148,7 +160,7 @@ fn slope_layer(g: &GridMap) -> Option<(i64, Vec<f32>)> {
             v[dy * n + dx] = a.data[(n - 1 - dy) * n + (n - 1 - dx)];
         }
     }
-    Some((g.header.stamp.to_nanos(), v))
+    Some(v)
 }
 
 /// An OccupancyGrid as a [`CostmapFrame`]; a resolution within 1e-5 m of `cell_m` (the f32 of
@@ -176,6 +188,7 @@ pub fn costmap_frame(g: &OccupancyGrid, cell_m: f64) -> CostmapFrame {
             .map(|v| CostmapFrame::occupancy_slip_pct(*v))
             .collect(),
         slope_deg: Vec::new(),
+        learnt_class: Vec::new(),
     }
 }
 

@@ -81,7 +81,7 @@ pub struct Baselines {
 }
 
 /// One terrain class's cells ahead.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ClassAhead {
     /// Errors of its known cells ahead.
     #[serde(flatten)]
@@ -92,10 +92,14 @@ pub struct ClassAhead {
     pub coverage_pct: Option<f64>,
     /// MAE of the terrain-blind baseline on its known cells ahead.
     pub terrain_blind_mae_pct: Option<f64>,
+    /// Errors of its known cells ahead by the learnt class the costmap's grid map gave them
+    /// (class id as a string; empty without a `terrain_class` layer): which learnt classes this
+    /// terrain is taken for, and what each costs.
+    pub by_learnt_class: BTreeMap<String, Stats>,
 }
 
 /// One terrain class (by the truth grid).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ClassScore {
     /// Class id in the truth grid.
     pub class_id: u8,

@@ -40,6 +40,9 @@ pub struct CostmapFrame {
     /// slipmap's slope along the heading (deg) per cell, same layout (the grid map's
     /// `slope_deg` layer); empty when the outputs have no grid map for this stamp.
     pub slope_deg: Vec<Option<f64>>,
+    /// slipmap's learnt class per cell, same layout (the grid map's `terrain_class` layer);
+    /// empty when the outputs have no grid map for this stamp.
+    pub learnt_class: Vec<Option<u8>>,
 }
 
 impl CostmapFrame {
@@ -67,12 +70,14 @@ impl CostmapFrame {
     }
 }
 
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 struct ClassAcc {
     all: ErrorStats,
     ahead: ErrorStats,
     blind_ahead: ErrorStats,
     seen_ahead: u64,
+    /// Errors ahead by the learnt class the costmap gave the cell.
+    by_learnt: BTreeMap<u8, ErrorStats>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -228,6 +233,9 @@ impl Scorer {
                 a.zero_ahead.add_pair(0.0, t);
                 class.ahead.add_pair(pred, t);
                 class.blind_ahead.add_pair(blind, t);
+                if let Some(k) = f.learnt_class.get(i).copied().flatten() {
+                    class.by_learnt.entry(k).or_default().add_pair(pred, t);
+                }
                 let slope_pair = f.slope_deg.get(i).copied().flatten().map(|p| {
                     let at = curve.slip_at(p).clamp(COSTMAP_MIN_PCT, COSTMAP_MAX_PCT);
                     (p, slope, at)
@@ -265,7 +273,7 @@ impl Scorer {
         let per_map = |n: u64| (n_maps > 0).then(|| n as f64 / n_maps as f64);
         let mut per_class = BTreeMap::new();
         for c in self.truth.curves.iter() {
-            let k = a.classes.get(&c.class_id).copied().unwrap_or_default();
+            let k = a.classes.get(&c.class_id).cloned().unwrap_or_default();
             let name = if per_class.contains_key(&c.name) {
                 format!("{}_{}", c.name, c.class_id)
             } else {
@@ -280,6 +288,11 @@ impl Scorer {
                         seen_cells: k.seen_ahead,
                         coverage_pct: round3(percent(k.ahead.n(), k.seen_ahead)),
                         terrain_blind_mae_pct: round3(k.blind_ahead.mae()),
+                        by_learnt_class: k
+                            .by_learnt
+                            .iter()
+                            .map(|(c, e)| (c.to_string(), Stats::from(e)))
+                            .collect(),
                     },
                     all: Stats::from(&k.all),
                 },

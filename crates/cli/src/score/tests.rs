@@ -79,6 +79,7 @@ fn costmap(stamp_ns: i64, known: &[(i32, i32, f64)]) -> CostmapFrame {
         height: 40,
         slip_pct,
         slope_deg: Vec::new(),
+        learnt_class: Vec::new(),
     }
 }
 
@@ -114,7 +115,15 @@ fn hand_made_costmaps_give_the_expected_errors_and_coverage() {
     let mut s = Scorer::new(truth, view(), vec![3 * S, S], 0.4, Wedge::default());
     // 1 s: A (2.2, 0.2) gravel ahead +4; B (5.0, 0.2) sand ahead -2; C (-1.8, 0.2) gravel
     // behind +10; D NaN; E (-7.0, 0.2) outside the truth grid.
-    s.add_costmap(&costmap(
+    // The grid map's learnt classes: A 2, B 7 (at 1 s), C 2 (at 3 s; none at 2 s).
+    let with_classes = |mut f: CostmapFrame, classes: &[(i32, i32, u8)]| {
+        f.learnt_class = vec![None; 1600];
+        for &(ix, iy, k) in classes {
+            f.learnt_class[((iy + 20) * 40 + ix + 20) as usize] = Some(k);
+        }
+        f
+    };
+    let first = costmap(
         S,
         &[
             (5, 0, 14.0),
@@ -123,11 +132,12 @@ fn hand_made_costmaps_give_the_expected_errors_and_coverage() {
             (0, 5, f64::NAN),
             (-18, 0, 50.0),
         ],
-    ));
+    );
+    s.add_costmap(&with_classes(first, &[(5, 0, 2), (12, 0, 7)]));
     // 2 s, turned around, no image since 1 s: C is ahead but has never been seen; -6.
     s.add_costmap(&costmap(2 * S, &[(-5, 0, 4.0)]));
     // 3 s: the image of the same stamp sees behind; C exact.
-    s.add_costmap(&costmap(3 * S, &[(-5, 0, 10.0)]));
+    s.add_costmap(&with_classes(costmap(3 * S, &[(-5, 0, 10.0)]), &[(-5, 0, 2)]));
     // Skipped: outside the pose range, then out of order, then another cell size.
     s.add_costmap(&costmap(10 * S, &[(5, 0, 14.0)]));
     s.add_costmap(&costmap(3 * S, &[(5, 0, 14.0)]));
@@ -176,6 +186,14 @@ fn hand_made_costmaps_give_the_expected_errors_and_coverage() {
     assert_eq!(sd.ahead.seen_cells, sand_front);
     assert_eq!(g.ahead.seen_cells, 2 * n - sand_front);
     assert!(near3(sd.ahead.coverage_pct, 100.0 / sand_front as f64));
+    // By learnt class: gravel's A +4 and C 0 were class 2 (C -6 at 2 s had no class); sand's
+    // B -2 was class 7.
+    let g2 = &g.ahead.by_learnt_class;
+    assert_eq!(g2.len(), 1);
+    assert_eq!(g2["2"].cells, 2);
+    assert!(near(g2["2"].mae_pct, 2.0) && near(g2["2"].bias_pct, 2.0));
+    assert_eq!(sd.ahead.by_learnt_class["7"].cells, 1);
+    assert!(near(sd.ahead.by_learnt_class["7"].bias_pct, -2.0));
     // Counts.
     assert_eq!(r.costmaps.read, 6);
     assert_eq!(r.costmaps.scored, 3);
