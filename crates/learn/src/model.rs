@@ -149,6 +149,10 @@ pub struct SlipPrediction {
     pub slip_mean_pct: f64,
     /// Predictive standard deviation (%) of the mixture (includes each class's sigma_j).
     pub slip_std_pct: f64,
+    /// How far (deg) the slope lies above the steepest slopes the classes were trained on,
+    /// averaged over P(j|x): 0 within every likely class's range (or below it, where slip
+    /// falls), large for an extrapolation uphill.
+    pub beyond_range_deg: f64,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -509,7 +513,9 @@ impl SlipModel {
         let mut mean = 0.0;
         let mut second = 0.0;
         let mut curve_class = 0.0;
+        let mut beyond = 0.0;
         for (j, c) in self.file.classes.iter().enumerate() {
+            beyond += probs[j] * (slope_deg - c.clamp_slope_deg(slope_deg)).max(0.0);
             let s = c.slip_at_pct(&self.file.basis, self.file.trend.as_ref(), slope_deg);
             if j == class {
                 curve_class = s;
@@ -524,6 +530,7 @@ impl SlipModel {
             slip_pct: curve_class,
             slip_mean_pct: mean,
             slip_std_pct: var.sqrt(),
+            beyond_range_deg: beyond,
         })
     }
 
@@ -670,6 +677,31 @@ mod tests {
         };
         assert!(m.set_trend(Some(bad)).is_err());
         assert!((at(&m, 12.0) - 16.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn beyond_range_is_the_posterior_weighted_distance_above_the_trained_slopes() {
+        let mut m = toy();
+        m.set_slope_ranges(&[[-4.0, 8.0], [0.0, 12.0]]);
+        // Features at class 0's mean: P(0 | x) close to 1 (class 1 is 3 sigma away).
+        let inside = m.predict(&[0.0, 0.0], 5.0).unwrap();
+        assert_eq!(inside.beyond_range_deg, 0.0);
+        let p = m.predict(&[0.0, 0.0], 11.0).unwrap();
+        let mut probs = [0.0; 2];
+        m.class_probs(&[0.0, 0.0], &mut probs).unwrap();
+        assert!((p.beyond_range_deg - probs[0] * 3.0).abs() < 1e-9, "{p:?}");
+        assert!(p.beyond_range_deg > 2.9);
+        let above = m.predict(&[3.0, 0.0], 14.0).unwrap();
+        m.class_probs(&[3.0, 0.0], &mut probs).unwrap();
+        let want = probs[0] * 6.0 + probs[1] * 2.0;
+        assert!((above.beyond_range_deg - want).abs() < 1e-9, "{above:?}");
+        // Below the trained slopes slip falls: not counted.
+        assert_eq!(m.predict(&[3.0, 0.0], -20.0).unwrap().beyond_range_deg, 0.0);
+        // Without ranges (models saved before them) nothing counts as beyond.
+        assert_eq!(
+            toy().predict(&[0.0, 0.0], 40.0).unwrap().beyond_range_deg,
+            0.0
+        );
     }
 
     #[test]

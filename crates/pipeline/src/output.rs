@@ -269,10 +269,18 @@ pub fn maps(
     stamp_ns: i64,
 ) -> Vec<Output> {
     let pred = |c: CellIdx| cells.get(c).and_then(|i| i.prediction);
-    let cost: Vec<i8> =
-        win.raster(|c| pred(c).map(|p| slip_to_cost(p.slip_mean_pct)).unwrap_or(-1));
+    // The costmap and the speed mask, what a planner acts on, leave cells whose slope is
+    // further above the trained slopes than `max_extrapolation_deg` unknown; the grid map
+    // keeps their extrapolated slip and its spread.
+    let confident =
+        |c: CellIdx| pred(c).filter(|p| p.beyond_range_deg <= params.max_extrapolation_deg);
+    let cost: Vec<i8> = win.raster(|c| {
+        confident(c)
+            .map(|p| slip_to_cost(p.slip_mean_pct))
+            .unwrap_or(-1)
+    });
     let speed: Vec<i8> = win.raster(|c| {
-        pred(c)
+        confident(c)
             .map(|p| slip_to_speed_pct(p.slip_mean_pct, params.stop_slip_pct, params.min_speed_pct))
             .unwrap_or(-1)
     });
@@ -373,4 +381,85 @@ pub fn maps(
             message: OutputMsg::SpeedMask(mask),
         },
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use slipmap_geometry::grid::CellGrid;
+    use slipmap_learn::SlipPrediction;
+
+    #[test]
+    fn the_costmap_leaves_extrapolations_unknown_and_the_grid_map_keeps_them() {
+        let mut params = Params {
+            max_extrapolation_deg: 3.0,
+            ..Params::default()
+        };
+        let mut cells = CellMap::new(CellGrid::new(params.cell_m).unwrap(), 4.0).unwrap();
+        let centre = CellIdx::new(0, 0);
+        cells.recentre_on(centre);
+        let predict = |beyond: f64| SlipPrediction {
+            class: 0,
+            class_prob: 1.0,
+            slip_pct: 40.0,
+            slip_mean_pct: 40.0,
+            slip_std_pct: 5.0,
+            beyond_range_deg: beyond,
+        };
+        let (near, far) = (CellIdx::new(1, 0), CellIdx::new(2, 0));
+        for (c, beyond) in [(near, 3.0), (far, 3.5)] {
+            let info = cells.get_or_insert_with(c, || CellInfo::new(1.5)).unwrap();
+            info.prediction = Some(predict(beyond));
+        }
+        let win = WindowGeometry {
+            centre,
+            half_cells: 4,
+            cell_m: params.cell_m,
+        };
+        let at = |out: &[Output], c: CellIdx| -> (i8, i8, f32) {
+            let i = win.index_of(c).unwrap();
+            let grid = |m: &OutputMsg| match m {
+                OutputMsg::Costmap(g) | OutputMsg::SpeedMask(g) => Some(g.data[i]),
+                _ => None,
+            };
+            let cost = out
+                .iter()
+                .find(|o| matches!(o.message, OutputMsg::Costmap(_)));
+            let mask = out
+                .iter()
+                .find(|o| matches!(o.message, OutputMsg::SpeedMask(_)));
+            let slip = out.iter().find_map(|o| match &o.message {
+                OutputMsg::GridMap(g) => {
+                    let n = win.side_cells() as usize;
+                    let (dx, dy) = (
+                        (c.ix - win.first_cell().ix) as usize,
+                        (c.iy - win.first_cell().iy) as usize,
+                    );
+                    Some(g.data[0].data[(n - 1 - dy) * n + (n - 1 - dx)])
+                }
+                _ => None,
+            });
+            (
+                grid(&cost.unwrap().message).unwrap(),
+                grid(&mask.unwrap().message).unwrap(),
+                slip.unwrap(),
+            )
+        };
+        let out = maps(&params, &win, &cells, true, 0);
+        assert_eq!(at(&out, near).0, 40, "3 deg beyond: published");
+        assert_eq!(
+            at(&out, far).0,
+            -1,
+            "3.5 deg beyond: unknown in the costmap"
+        );
+        assert_eq!(at(&out, far).1, -1, "and in the speed mask");
+        assert_eq!(
+            at(&out, far).2,
+            40.0,
+            "the grid map keeps the extrapolation"
+        );
+        params.max_extrapolation_deg = 90.0;
+        let out = maps(&params, &win, &cells, true, 0);
+        assert_eq!(at(&out, far).0, 40);
+    }
 }

@@ -135,6 +135,10 @@ pub struct Params {
     /// Carry each terrain's slip curve beyond the slopes it was driven on along the trend of
     /// all terrains (where that trend rises uphill or falls downhill) instead of holding it flat.
     pub curve_trend: bool,
+    /// Cells whose slope lies more than this (deg) above the steepest slopes their likely
+    /// classes were trained on are unknown in the costmap and the speed mask instead of
+    /// extrapolated (the grid map keeps the extrapolation; 90: always publish).
+    pub max_extrapolation_deg: f64,
     /// Seed of every random number generator in the pipeline.
     pub seed: i64,
     /// Least samples before the first training.
@@ -218,6 +222,7 @@ impl Default for Params {
             curve_ridge: 1e-6,
             curve_pool_samples: 0.0,
             curve_trend: true,
+            max_extrapolation_deg: 4.0,
             seed: 7,
             min_train_samples: 20,
             retrain_every_samples: 20,
@@ -358,6 +363,12 @@ impl Params {
             "window_m",
             self.window_m,
             ">= 4 * cell_m and <= 2000 * cell_m",
+        )?;
+        range(
+            self.max_extrapolation_deg >= 0.0 && self.max_extrapolation_deg <= 90.0,
+            "max_extrapolation_deg",
+            self.max_extrapolation_deg,
+            "in 0..=90",
         )?;
         range(
             pos(self.max_range_m),

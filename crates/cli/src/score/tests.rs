@@ -137,7 +137,10 @@ fn hand_made_costmaps_give_the_expected_errors_and_coverage() {
     // 2 s, turned around, no image since 1 s: C is ahead but has never been seen; -6.
     s.add_costmap(&costmap(2 * S, &[(-5, 0, 4.0)]));
     // 3 s: the image of the same stamp sees behind; C exact.
-    s.add_costmap(&with_classes(costmap(3 * S, &[(-5, 0, 10.0)]), &[(-5, 0, 2)]));
+    s.add_costmap(&with_classes(
+        costmap(3 * S, &[(-5, 0, 10.0)]),
+        &[(-5, 0, 2)],
+    ));
     // Skipped: outside the pose range, then out of order, then another cell size.
     s.add_costmap(&costmap(10 * S, &[(5, 0, 14.0)]));
     s.add_costmap(&costmap(3 * S, &[(5, 0, 14.0)]));
