@@ -974,6 +974,43 @@ pub mod sensor_msgs {
     #[cfg(feature = "ros2")]
     impl ros2_client::Message for CameraInfo {}
 
+    #[doc = " `sensor_msgs/msg/CompressedImage`."]
+    #[doc = " "]
+    #[doc = " This message contains a compressed image."]
+    #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+    pub struct CompressedImage {
+        #[doc = " `std_msgs/Header header`:"]
+        #[doc = " Header timestamp should be acquisition time of image"]
+        pub header: crate::std_msgs::Header,
+        #[doc = " `string format`:"]
+        #[doc = " Specifies the format of the data"]
+        pub format: std::string::String,
+        #[doc = " `uint8[] data`:"]
+        #[doc = " Compressed image buffer"]
+        #[serde(with = "serde_bytes")]
+        pub data: Vec<u8>,
+    }
+
+    impl Default for CompressedImage {
+        fn default() -> Self {
+            Self {
+                header: Default::default(),
+                format: Default::default(),
+                data: Default::default(),
+            }
+        }
+    }
+
+    impl crate::RosMessage for CompressedImage {
+        const TYPE_NAME: &'static str = "sensor_msgs/msg/CompressedImage";
+        const SCHEMA_TEXT: &'static str = "# This message contains a compressed image.\n\nstd_msgs/Header header # Header timestamp should be acquisition time of image\n                             # Header frame_id should be optical frame of camera\n                             # origin of frame should be optical center of cameara\n                             # +x should point to the right in the image\n                             # +y should point down in the image\n                             # +z should point into to plane of the image\n\nstring format                # Specifies the format of the data\n                             #   Acceptable values differ by the image transport used:\n                             #   - compressed_image_transport:\n                             #       ORIG_PIXFMT; CODEC compressed [COMPRESSED_PIXFMT]\n                             #     where:\n                             #     - ORIG_PIXFMT is pixel format of the raw image, i.e.\n                             #       the content of sensor_msgs/Image/encoding with\n                             #       values from include/sensor_msgs/image_encodings.h\n                             #     - CODEC is one of [jpeg, png, tiff]\n                             #     - COMPRESSED_PIXFMT is only appended for color images\n                             #       and is the pixel format used by the compression\n                             #       algorithm. Valid values for jpeg encoding are:\n                             #       [bgr8, rgb8]. Valid values for png encoding are:\n                             #       [bgr8, rgb8, bgr16, rgb16].\n                             #     If the field is empty or does not correspond to the\n                             #     above pattern, the image is treated as bgr8 or mono8\n                             #     jpeg image (depending on the number of channels).\n                             #   - compressed_depth_image_transport:\n                             #       ORIG_PIXFMT; compressedDepth CODEC\n                             #     where:\n                             #     - ORIG_PIXFMT is pixel format of the raw image, i.e.\n                             #       the content of sensor_msgs/Image/encoding with\n                             #       values from include/sensor_msgs/image_encodings.h\n                             #       It is usually one of [16UC1, 32FC1].\n                             #     - CODEC is one of [png, rvl]\n                             #     If the field is empty or does not correspond to the\n                             #     above pattern, the image is treated as png image.\n                             #   - Other image transports can store whatever values they\n                             #     need for successful decoding of the image. Refer to\n                             #     documentation of the other transports for details.\n\nuint8[] data                 # Compressed image buffer\n================================================================================\nMSG: std_msgs/Header\n# Standard metadata for higher-level stamped data types.\n# This is generally used to communicate timestamped data\n# in a particular coordinate frame.\n\n# Two-integer timestamp that is expressed as seconds and nanoseconds.\nbuiltin_interfaces/Time stamp\n\n# Transform frame with which this data is associated.\nstring frame_id\n================================================================================\nMSG: builtin_interfaces/Time\n# This message communicates ROS Time defined here:\n# https://design.ros2.org/articles/clock_and_time.html\n\n# The seconds component, valid over all int32 values.\nint32 sec\n\n# The nanoseconds component, valid in the range [0, 1e9), to be added to the seconds component.\n# e.g.\n# The time -1.7 seconds is represented as {sec: -2, nanosec: 3e8}\n# The time 1.7 seconds is represented as {sec: 1, nanosec: 7e8}\nuint32 nanosec\n";
+        const TYPE_HASH: &'static str =
+            "RIHS01_15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a";
+    }
+
+    #[cfg(feature = "ros2")]
+    impl ros2_client::Message for CompressedImage {}
+
     #[doc = " `sensor_msgs/msg/Image`."]
     #[doc = " "]
     #[doc = " This message contains an uncompressed image"]
@@ -1927,6 +1964,10 @@ pub const ALL_TYPES: &[(&str, &str)] = &[
         <sensor_msgs::CameraInfo as crate::RosMessage>::SCHEMA_TEXT,
     ),
     (
+        <sensor_msgs::CompressedImage as crate::RosMessage>::TYPE_NAME,
+        <sensor_msgs::CompressedImage as crate::RosMessage>::SCHEMA_TEXT,
+    ),
+    (
         <sensor_msgs::Image as crate::RosMessage>::TYPE_NAME,
         <sensor_msgs::Image as crate::RosMessage>::SCHEMA_TEXT,
     ),
@@ -2031,6 +2072,7 @@ macro_rules! for_each_message_type {
         $m!($crate::nav_msgs::Odometry);
         $m!($crate::rosgraph_msgs::Clock);
         $m!($crate::sensor_msgs::CameraInfo);
+        $m!($crate::sensor_msgs::CompressedImage);
         $m!($crate::sensor_msgs::Image);
         $m!($crate::sensor_msgs::Imu);
         $m!($crate::sensor_msgs::RegionOfInterest);

@@ -14,7 +14,7 @@ use slipmap_msgs::grid_map_msgs::GridMap;
 use slipmap_msgs::nav2_msgs::CostmapFilterInfo;
 use slipmap_msgs::nav_msgs::{OccupancyGrid, Odometry};
 use slipmap_msgs::rosgraph_msgs::Clock;
-use slipmap_msgs::sensor_msgs::{CameraInfo, Image, Imu};
+use slipmap_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image, Imu};
 use slipmap_msgs::slipmap_msgs::{SlipSample, TerrainModel, TrainingStatus};
 use slipmap_msgs::std_msgs::Header;
 use slipmap_msgs::std_srvs::{
@@ -23,6 +23,7 @@ use slipmap_msgs::std_srvs::{
 use slipmap_msgs::stereo_msgs::DisparityImage;
 use slipmap_msgs::tf2_msgs::TFMessage;
 use slipmap_msgs::RosMessage;
+use slipmap_pipeline::input::compressed_topic;
 use slipmap_pipeline::{DropReason, Input, Output, OutputMsg, Pipeline};
 
 use crate::config::NodeConfig;
@@ -38,6 +39,8 @@ use slipmap_pipeline::refit::error_chain;
 enum Role {
     LeftImage,
     RightImage,
+    LeftCompressed,
+    RightCompressed,
     LeftInfo,
     RightInfo,
     Disparity,
@@ -52,6 +55,7 @@ enum Role {
 
 enum Reader {
     Image(Subscription<Image>),
+    Compressed(Subscription<CompressedImage>),
     Info(Subscription<CameraInfo>),
     Disparity(Subscription<DisparityImage>),
     Imu(Subscription<Imu>),
@@ -86,6 +90,8 @@ impl Inlet {
         let r = match (&self.reader, self.role) {
             (Reader::Image(s), R::LeftImage) => take(s)?.map(Input::LeftImage),
             (Reader::Image(s), _) => take(s)?.map(Input::RightImage),
+            (Reader::Compressed(s), R::LeftCompressed) => take(s)?.map(Input::LeftCompressed),
+            (Reader::Compressed(s), _) => take(s)?.map(Input::RightCompressed),
             (Reader::Info(s), R::LeftInfo) => take(s)?.map(Input::LeftInfo),
             (Reader::Info(s), _) => take(s)?.map(Input::RightInfo),
             (Reader::Disparity(s), _) => take(s)?.map(Input::Disparity),
@@ -123,9 +129,15 @@ fn subscribe<M: 'static>(
 fn make_inlets(node: &mut Node, cfg: &NodeConfig) -> Result<Vec<Inlet>> {
     let p = &cfg.params;
     let sensor = qos_sensor_data;
+    let (left_compressed, right_compressed) = (
+        compressed_topic(&p.left_image_topic),
+        compressed_topic(&p.right_image_topic),
+    );
     let roles: Vec<(Role, &str)> = vec![
         (Role::LeftImage, &p.left_image_topic),
         (Role::RightImage, &p.right_image_topic),
+        (Role::LeftCompressed, &left_compressed),
+        (Role::RightCompressed, &right_compressed),
         (Role::LeftInfo, &p.left_info_topic),
         (Role::RightInfo, &p.right_info_topic),
         (Role::Disparity, &p.disparity_topic),
@@ -143,6 +155,12 @@ fn make_inlets(node: &mut Node, cfg: &NodeConfig) -> Result<Vec<Inlet>> {
             Role::LeftImage | Role::RightImage => {
                 Reader::Image(subscribe(node, topic, Image::TYPE_NAME, sensor())?)
             }
+            Role::LeftCompressed | Role::RightCompressed => Reader::Compressed(subscribe(
+                node,
+                topic,
+                CompressedImage::TYPE_NAME,
+                sensor(),
+            )?),
             Role::LeftInfo | Role::RightInfo => {
                 Reader::Info(subscribe(node, topic, CameraInfo::TYPE_NAME, sensor())?)
             }
@@ -503,7 +521,13 @@ pub fn run(cfg: NodeConfig, stop: Arc<AtomicBool>) -> Result<()> {
                     Ok(input) => {
                         inlet.received += 1;
                         let arrived = Instant::now();
-                        if matches!(inlet.role, Role::LeftImage | Role::RightImage) {
+                        if matches!(
+                            inlet.role,
+                            Role::LeftImage
+                                | Role::RightImage
+                                | Role::LeftCompressed
+                                | Role::RightCompressed
+                        ) {
                             first_image_at.get_or_insert(arrived);
                         }
                         let stamp_ns = input_clock.time_for(inlet_index, input.header_stamp_ns());

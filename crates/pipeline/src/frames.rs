@@ -5,7 +5,9 @@
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector4};
 use slipmap_geometry::PinholeCamera;
+use slipmap_msgs::sensor_msgs::CompressedImage;
 
+use crate::compressed::decompress;
 use crate::input::{
     Attitude, CameraModel, DisparityFrame, DropReason, ImageFrame, Input, OdomSample, TfEdge,
 };
@@ -45,6 +47,9 @@ pub(crate) struct FrameSync {
     pub right_info: Option<CameraModel>,
     /// Synchronised frames so far, decimated ones included.
     frame_counter: u64,
+    /// Whether a raw (uncompressed) image has arrived on the left / right camera: from then on
+    /// that camera's compressed images are duplicates and dropped.
+    raw_seen: [bool; 2],
 }
 
 impl FrameSync {
@@ -61,6 +66,7 @@ impl FrameSync {
             left_info: None,
             right_info: None,
             frame_counter: 0,
+            raw_seen: [false; 2],
         }
     }
 
@@ -73,6 +79,23 @@ impl FrameSync {
         self.global_pose.clear();
         self.wheel.clear();
         self.vo.clear();
+    }
+
+    /// Buffers a compressed image of camera `side` (0 left, 1 right) once decoded, unless the
+    /// camera also sends raw images (then it is a counted duplicate).
+    fn accept_compressed(&mut self, side: usize, m: &CompressedImage, drops: &mut Drops) {
+        if self.raw_seen[side] {
+            drops.count(DropReason::CompressedDuplicate);
+            return;
+        }
+        let s = m.header.stamp.to_nanos();
+        let frame = decompress(m).and_then(|raw| ImageFrame::try_from(&raw));
+        let buf = if side == 0 {
+            &mut self.left
+        } else {
+            &mut self.right
+        };
+        buffer(buf, s, frame, drops);
     }
 
     /// Converts one input into its buffer (camera infos kept, tf edges stored in `tf`), counting
@@ -133,13 +156,17 @@ impl FrameSync {
                 }
             }
             Input::LeftImage(m) => {
+                self.raw_seen[0] = true;
                 let s = m.header.stamp.to_nanos();
                 buffer(&mut self.left, s, ImageFrame::try_from(&m), drops);
             }
             Input::RightImage(m) => {
+                self.raw_seen[1] = true;
                 let s = m.header.stamp.to_nanos();
                 buffer(&mut self.right, s, ImageFrame::try_from(&m), drops);
             }
+            Input::LeftCompressed(m) => self.accept_compressed(0, &m, drops),
+            Input::RightCompressed(m) => self.accept_compressed(1, &m, drops),
             Input::Disparity(m) => {
                 let s = m.header.stamp.to_nanos();
                 buffer(&mut self.disparity, s, DisparityFrame::try_from(&m), drops);

@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use slipmap_msgs::geometry_msgs;
 use slipmap_msgs::nav_msgs::Odometry;
 use slipmap_msgs::rosgraph_msgs::Clock;
-use slipmap_msgs::sensor_msgs::{CameraInfo, Image, Imu};
+use slipmap_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image, Imu};
 use slipmap_msgs::stereo_msgs::DisparityImage;
 use slipmap_msgs::tf2_msgs::TFMessage;
 use slipmap_msgs::{geometry_msgs::PoseStamped, RosMessage};
@@ -57,6 +57,10 @@ pub enum DropReason {
     UnknownTopic,
     /// A message that failed to decode (CDR).
     Undecodable,
+    /// A compressed image that is not a readable JPEG or PNG (or is too large).
+    BadCompressedImage,
+    /// A compressed image on a camera that also publishes raw images (the raw ones are used).
+    CompressedDuplicate,
 }
 
 impl DropReason {
@@ -82,6 +86,8 @@ impl DropReason {
             DropReason::CellFewMeasurements => "cell_few_measurements",
             DropReason::UnknownTopic => "unknown_topic",
             DropReason::Undecodable => "undecodable",
+            DropReason::BadCompressedImage => "bad_compressed_image",
+            DropReason::CompressedDuplicate => "compressed_duplicate",
         }
     }
 }
@@ -93,6 +99,10 @@ pub enum Input {
     LeftImage(Image),
     /// Right rectified image.
     RightImage(Image),
+    /// Left rectified image, compressed (`<left_image_topic>/compressed`).
+    LeftCompressed(CompressedImage),
+    /// Right rectified image, compressed (`<right_image_topic>/compressed`).
+    RightCompressed(CompressedImage),
     /// Left camera info.
     LeftInfo(CameraInfo),
     /// Right camera info.
@@ -115,6 +125,18 @@ pub enum Input {
     Clock(Clock),
 }
 
+/// The image_transport topic of the compressed images of raw image topic `image_topic`.
+pub fn compressed_topic(image_topic: &str) -> String {
+    format!("{}/compressed", image_topic.trim_end_matches('/'))
+}
+
+/// Whether `topic` is [`compressed_topic`] of `image_topic` (without allocating).
+fn compressed_of(topic: &str, image_topic: &str) -> bool {
+    topic
+        .strip_suffix("/compressed")
+        .is_some_and(|t| t == image_topic.trim_end_matches('/'))
+}
+
 fn decode<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, DropReason> {
     slipmap_msgs::decode_cdr::<T>(bytes).map_err(|_| DropReason::Undecodable)
 }
@@ -128,6 +150,10 @@ impl Input {
             Input::LeftImage(decode(cdr)?)
         } else if t == params.right_image_topic {
             Input::RightImage(decode(cdr)?)
+        } else if compressed_of(t, &params.left_image_topic) {
+            Input::LeftCompressed(decode(cdr)?)
+        } else if compressed_of(t, &params.right_image_topic) {
+            Input::RightCompressed(decode(cdr)?)
         } else if t == params.left_info_topic {
             Input::LeftInfo(decode(cdr)?)
         } else if t == params.right_info_topic {
@@ -158,6 +184,14 @@ impl Input {
         vec![
             (params.left_image_topic.clone(), Image::TYPE_NAME),
             (params.right_image_topic.clone(), Image::TYPE_NAME),
+            (
+                compressed_topic(&params.left_image_topic),
+                CompressedImage::TYPE_NAME,
+            ),
+            (
+                compressed_topic(&params.right_image_topic),
+                CompressedImage::TYPE_NAME,
+            ),
             (params.left_info_topic.clone(), CameraInfo::TYPE_NAME),
             (params.right_info_topic.clone(), CameraInfo::TYPE_NAME),
             (params.disparity_topic.clone(), DisparityImage::TYPE_NAME),
@@ -175,6 +209,7 @@ impl Input {
     pub fn header_stamp_ns(&self) -> i64 {
         match self {
             Input::LeftImage(m) | Input::RightImage(m) => m.header.stamp.to_nanos(),
+            Input::LeftCompressed(m) | Input::RightCompressed(m) => m.header.stamp.to_nanos(),
             Input::LeftInfo(m) | Input::RightInfo(m) => m.header.stamp.to_nanos(),
             Input::Disparity(m) => m.header.stamp.to_nanos(),
             Input::Imu(m) => m.header.stamp.to_nanos(),

@@ -12,10 +12,10 @@ use slipmap_bag::BagReader;
 use slipmap_geometry::camera::PinholeCamera;
 use slipmap_msgs::grid_map_msgs::GridMap;
 use slipmap_msgs::nav_msgs::{OccupancyGrid, Odometry};
-use slipmap_msgs::sensor_msgs::{CameraInfo, Image};
+use slipmap_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use slipmap_msgs::slipmap_msgs::TerrainCurves;
 use slipmap_msgs::tf2_msgs::TFMessage;
-use slipmap_pipeline::input::{isometry, unit_quaternion, TfEdge};
+use slipmap_pipeline::input::{compressed_topic, isometry, unit_quaternion, TfEdge};
 use slipmap_pipeline::Params;
 use slipmap_sim::topics::{LEFT_OPTICAL_FRAME, TRUTH_CURVES, TRUTH_GRID, TRUTH_POSE};
 
@@ -211,7 +211,16 @@ fn read_truth(bag: &Path, params: &Params, until_ns: i64) -> Result<TruthInputs>
         params.left_info_topic.as_str(),
         params.tf_static_topic.as_str(),
     );
-    let topics = [TRUTH_POSE, TRUTH_CURVES, TRUTH_GRID, image_t, info_t, tf_t];
+    let compressed_t = compressed_topic(image_t);
+    let topics = [
+        TRUTH_POSE,
+        TRUTH_CURVES,
+        TRUTH_GRID,
+        image_t,
+        &compressed_t,
+        info_t,
+        tf_t,
+    ];
     let mut poses = Vec::new();
     let (mut curves, mut grid, mut info) = (None, None, None);
     let mut edges = Vec::new();
@@ -260,8 +269,16 @@ fn read_truth(bag: &Path, params: &Params, until_ns: i64) -> Result<TruthInputs>
                 Ok(img) => images.push(img.header.stamp.to_nanos()),
                 Err(_) => bad += 1,
             }
+        } else if t == compressed_t {
+            match m.decode::<CompressedImage>() {
+                Ok(img) => images.push(img.header.stamp.to_nanos()),
+                Err(_) => bad += 1,
+            }
         }
     }
+    // A camera publishing both transports has each stamp twice.
+    images.sort_unstable();
+    images.dedup();
     if bad > 0 {
         tracing::warn!("{bad} truth pose / image messages skipped (undecodable or not finite)");
     }
@@ -275,7 +292,12 @@ fn read_truth(bag: &Path, params: &Params, until_ns: i64) -> Result<TruthInputs>
     let cov = "the left camera is needed for the coverage";
     let info = info.ok_or_else(|| missing(bag, info_t, "sensor_msgs/CameraInfo", cov))?;
     if images.is_empty() {
-        return Err(missing(bag, image_t, "sensor_msgs/Image", cov));
+        return Err(missing(
+            bag,
+            image_t,
+            "sensor_msgs/Image, or CompressedImage on its /compressed",
+            cov,
+        ));
     }
     if !grid.header.frame_id.is_empty() && grid.header.frame_id != params.odom_frame {
         tracing::warn!(
