@@ -5,7 +5,7 @@ use slipmap_msgs::builtin_interfaces::Time;
 use slipmap_msgs::geometry_msgs::{Quaternion, TransformStamped};
 use slipmap_msgs::nav_msgs::Odometry;
 use slipmap_msgs::rosgraph_msgs::Clock;
-use slipmap_msgs::sensor_msgs::{CameraInfo, Image};
+use slipmap_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use slipmap_msgs::std_msgs::Header;
 use slipmap_msgs::tf2_msgs::TFMessage;
 use slipmap_pipeline::{Input, Params, Pipeline};
@@ -265,4 +265,58 @@ fn images_narrower_than_the_stereo_downsampling_are_counted_not_a_panic() {
             );
         }
     }
+}
+
+/// `image` as PNG (or, with `garbage`, bytes that are no image) on the compressed transport.
+fn compressed(t: i64, garbage: bool) -> CompressedImage {
+    let raw = image(t, "rgb8");
+    let mut png = std::io::Cursor::new(Vec::new());
+    image::RgbImage::from_raw(raw.width, raw.height, raw.data)
+        .expect("rgb8 buffer of width x height")
+        .write_to(&mut png, image::ImageFormat::Png)
+        .expect("PNG encodes");
+    CompressedImage {
+        header: raw.header,
+        format: "rgb8; png compressed rgb8".into(),
+        data: if garbage {
+            vec![0xFF; 64]
+        } else {
+            png.into_inner()
+        },
+    }
+}
+
+#[test]
+fn compressed_images_are_frames_duplicates_and_garbage_are_counted() {
+    let with = |raw_too: bool, garbage: bool| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut p = pipeline(dir.path());
+        p.handle(Input::TfStatic(tf_static()), S);
+        for k in 0..20 {
+            let t = S + k * S / 10;
+            p.handle(Input::LeftInfo(info(t, false)), t);
+            p.handle(Input::RightInfo(info(t, true)), t);
+            p.handle(Input::WheelOdom(odom(t, 0.05 * k as f64, 0.5)), t);
+            if raw_too {
+                p.handle(Input::LeftImage(image(t, "rgb8")), t);
+                p.handle(Input::RightImage(image(t, "rgb8")), t);
+            }
+            p.handle(Input::LeftCompressed(compressed(t, garbage)), t);
+            p.handle(Input::RightCompressed(compressed(t, garbage)), t);
+            p.handle(Input::VoOdom(odom(t, 0.04 * k as f64, 0.4)), t);
+        }
+        let s = p.status();
+        (
+            s.n_frames,
+            drops(&p, "compressed_duplicate"),
+            drops(&p, "bad_compressed_image"),
+        )
+    };
+    let (frames, dup, bad) = with(false, false);
+    assert!(frames >= 19 && dup == 0 && bad == 0, "{frames} {dup} {bad}");
+    // Both transports: the raw frames are processed once, every compressed one is a duplicate.
+    let (frames_both, dup, bad) = with(true, false);
+    assert_eq!((frames_both, dup, bad), (frames, 40, 0));
+    let (frames, _, bad) = with(false, true);
+    assert_eq!((frames, bad), (0, 40));
 }
