@@ -51,6 +51,7 @@ slipmap:
     featurizer_fit_patches: 150
     n_classes: 0
     max_classes: 6
+    class_selection: "bic"
     em_max_iters: 200
     em_restarts: 5
     em_sub_components: 8

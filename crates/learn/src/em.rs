@@ -43,8 +43,11 @@ use crate::error::{LearnError, Result};
 use crate::linalg::{cholesky_in_place, cholesky_solve, lower_inverse};
 use crate::model::{OutlierModel, SlipModel, SlipTrend, TerrainClass, TrainingSummary};
 use crate::nnls::nnls_gram;
-use crate::params::{ClassCount, Scenario, SlipEmParams, MAX_CLASSES, MAX_FEATURES};
+use crate::params::{
+    ClassCount, ClassSelection, Scenario, SlipEmParams, MAX_CLASSES, MAX_FEATURES,
+};
 
+mod cv;
 mod submix;
 
 /// Samples per chunk of a parallel pass (fixed, so sums do not depend on the thread count).
@@ -1899,6 +1902,12 @@ fn fit_classes(prep: &Prepared, p: &SlipEmParams, ds: &SlipDataset) -> Result<Sl
             if p.scenario == Scenario::Supervised {
                 let k = label_k().ok_or(LearnError::MissingLabels)?;
                 return Ok(fit_k(prep, p, ds, k)?.0);
+            }
+            if p.class_selection == ClassSelection::SlipCv {
+                let choice = cv::choose_k(p, ds, min, max.min(prep.n))?;
+                let mut model = fit_k(prep, p, ds, choice.k)?.0;
+                model.summary_mut().cv_mae_by_classes = choice.table;
+                return Ok(model);
             }
             let mut best: Option<(f64, SlipModel)> = None;
             let mut table = Vec::new();

@@ -26,7 +26,8 @@ pub use model::{
     MODEL_FORMAT_VERSION,
 };
 pub use params::{
-    ClassCount, Scenario, SlipEm, SlipEmParams, SlipEmValidParams, MAX_CLASSES, MAX_FEATURES,
+    ClassCount, ClassSelection, Scenario, SlipEm, SlipEmParams, SlipEmValidParams, MAX_CLASSES,
+    MAX_FEATURES,
 };
 
 #[cfg(test)]

@@ -119,6 +119,10 @@ pub struct TrainingSummary {
     pub bic: Option<f64>,
     /// BIC per candidate class count (when `classes: auto`), sorted by class count.
     pub bic_by_classes: Vec<(usize, f64)>,
+    /// Cross-validated slip MAE (%) per candidate class count (when `classes: auto` chose K by
+    /// `slip_cv`), sorted by class count.
+    #[serde(default)]
+    pub cv_mae_by_classes: Vec<(usize, f64)>,
     /// Seed used.
     pub seed: u64,
     /// Fraction of training samples whose slip was judged an outlier (outlier component on).

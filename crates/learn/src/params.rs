@@ -116,12 +116,42 @@ impl FromStr for ClassCount {
     }
 }
 
+/// How `classes: auto` chooses the class count.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClassSelection {
+    /// Lowest Bayesian information criterion of the fits with every candidate K.
+    #[default]
+    Bic,
+    /// Smallest K within one standard error of the best time-blocked cross-validated slip MAE
+    /// of the paper's EM (the `em` module's `cv` docs); the chosen K is then fitted as usual.
+    SlipCv,
+}
+
+impl FromStr for ClassSelection {
+    type Err = ParamError;
+    /// Parses `bic` or `slip_cv`.
+    fn from_str(s: &str) -> std::result::Result<Self, ParamError> {
+        match s.trim() {
+            "bic" => Ok(ClassSelection::Bic),
+            "slip_cv" => Ok(ClassSelection::SlipCv),
+            other => Err(ParamError::OutOfRange {
+                field: "class_selection",
+                value: other.to_string(),
+                rule: "bic or slip_cv",
+            }),
+        }
+    }
+}
+
 /// Unchecked training parameters with the documented defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SlipEmParams {
     /// Number of terrain classes (default 3).
     pub classes: ClassCount,
+    /// How `classes: auto` chooses K (default BIC).
+    pub class_selection: ClassSelection,
     /// Training scenario (default automatic).
     pub scenario: Scenario,
     /// EM iteration cap (default 200).
@@ -175,6 +205,7 @@ impl Default for SlipEmParams {
     fn default() -> Self {
         SlipEmParams {
             classes: ClassCount::Fixed(3),
+            class_selection: ClassSelection::Bic,
             scenario: Scenario::Automatic,
             max_iters: 200,
             tol: 1e-6,
@@ -221,6 +252,8 @@ impl SlipEmParams {
     setter! {
         /// Sets the class count (fixed or auto).
         classes: ClassCount,
+        /// Sets how `classes: auto` chooses K.
+        class_selection: ClassSelection,
         /// Sets the scenario.
         scenario: Scenario,
         /// Sets the EM iteration cap.

@@ -108,10 +108,13 @@ pub struct Params {
     pub features: String,
     /// Patches collected before the texton dictionary and Isomap are fit (texton features only).
     pub featurizer_fit_patches: i64,
-    /// Number of terrain classes K (0 = choose by BIC).
+    /// Number of terrain classes K (0 = choose among 1..=`max_classes` by `class_selection`).
     pub n_classes: i64,
     /// Largest K tried when `n_classes` is 0.
     pub max_classes: i64,
+    /// How K is chosen when `n_classes` is 0: `bic` (lowest BIC) or `slip_cv` (smallest K within
+    /// one standard error of the best cross-validated slip error).
+    pub class_selection: String,
     /// EM iterations per fit.
     pub em_max_iters: i64,
     /// EM restarts (k-means++ initialisations) on a cold fit.
@@ -213,6 +216,7 @@ impl Default for Params {
             featurizer_fit_patches: 150,
             n_classes: 0,
             max_classes: 6,
+            class_selection: "bic".into(),
             em_max_iters: 200,
             em_restarts: 5,
             em_sub_components: 8,
@@ -459,7 +463,15 @@ impl Params {
             (0..=20).contains(&self.n_classes),
             "n_classes",
             self.n_classes,
-            "in 0..=20 (0 = BIC)",
+            "in 0..=20 (0 = chosen by class_selection)",
+        )?;
+        range(
+            self.class_selection
+                .parse::<slipmap_learn::ClassSelection>()
+                .is_ok(),
+            "class_selection",
+            &self.class_selection,
+            "bic or slip_cv",
         )?;
         range(
             (1..=20).contains(&self.max_classes),
@@ -783,6 +795,7 @@ mod tests {
         rejects(|p| p.min_speed_mps = 0.0, "min_speed_mps");
         rejects(|p| p.features = "sift".into(), "features");
         rejects(|p| p.n_classes = 50, "n_classes");
+        rejects(|p| p.class_selection = "aic".into(), "class_selection");
         rejects(|p| p.em_max_iters = 0, "em_max_iters");
         rejects(|p| p.em_sub_components = 0, "em_sub_components");
         rejects(|p| p.seed = -1, "seed");

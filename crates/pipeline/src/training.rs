@@ -333,6 +333,7 @@ pub fn em_params(params: &Params, scenario: Scenario) -> slipmap_learn::SlipEmPa
     };
     let mut p = SlipEm::params(3);
     p.classes = classes;
+    p.class_selection = params.class_selection.parse().unwrap_or_default();
     p.scenario = scenario;
     p.max_iters = params.em_max_iters as usize;
     p.n_restarts = params.em_restarts as usize;
@@ -413,5 +414,27 @@ fn parse_snapshot(text: &str) -> std::result::Result<(SlipModel, usize), crate::
         let model = SlipModel::from_json(text)?;
         let n = model.summary().n_samples;
         Ok((model, n))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use slipmap_learn::ClassSelection;
+
+    #[test]
+    fn em_params_choose_k_as_the_parameters_say() {
+        let mut p = Params::default();
+        let e = em_params(&p, Scenario::Automatic);
+        assert_eq!(e.classes, ClassCount::Auto { min: 1, max: 6 });
+        assert_eq!(e.class_selection, ClassSelection::Bic);
+        p.class_selection = "slip_cv".into();
+        p.max_classes = 4;
+        let e = em_params(&p, Scenario::Automatic);
+        assert_eq!(e.class_selection, ClassSelection::SlipCv);
+        assert_eq!(e.classes, ClassCount::Auto { min: 1, max: 4 });
+        p.n_classes = 3;
+        let e = em_params(&p, Scenario::Automatic);
+        assert_eq!(e.classes, ClassCount::Fixed(3));
     }
 }

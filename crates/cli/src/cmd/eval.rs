@@ -10,8 +10,8 @@ use std::time::Instant;
 use anyhow::{anyhow, bail, Context, Result};
 use rayon::prelude::*;
 use slipmap_learn::{
-    class_error_pct, matched_class_error_pct, slip_mae_pct, slip_rmse_pct, ClassCount, Scenario,
-    SlipEm,
+    class_error_pct, matched_class_error_pct, slip_mae_pct, slip_rmse_pct, ClassCount,
+    ClassSelection, Scenario, SlipEm,
 };
 
 use crate::cmd::train::FitArgs;
@@ -73,6 +73,7 @@ pub fn run(args: Args) -> Result<()> {
     // Where K came from is reported: without --classes the unsupervised and automatic
     // scenarios are told the number of terrains, which they could not know on a robot.
     let (classes, classes_from) = args.fit.class_count(n_labels)?;
+    let selection = args.fit.selection()?;
     if scenarios.contains(&Scenario::Supervised) && !table.has_label {
         bail!(
             "{}: line 1, column `label`: the supervised scenario needs a label column",
@@ -147,6 +148,7 @@ pub fn run(args: Args) -> Result<()> {
                     .seed(args.fit.seed.wrapping_add(*run as u64))
                     .nonneg(args.fit.nonneg)
                     .sub_components(args.fit.sub_components)
+                    .class_selection(selection)
                     .outlier(outlier)
                     .feature_spec(Some(spec.clone()));
                 let model = params
@@ -207,7 +209,7 @@ pub fn run(args: Args) -> Result<()> {
         table.path.display(),
         per_run.len(),
         args.features.name(),
-        class_text(classes)
+        class_text(classes, selection)
     );
     println!(
         "{:<14} {:>15} {:>12} {:>13}",
@@ -243,7 +245,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         let classes_json = match classes {
             ClassCount::Fixed(k) => serde_json::json!(k),
-            ClassCount::Auto { .. } => serde_json::json!(class_text(classes)),
+            ClassCount::Auto { .. } => serde_json::json!(class_text(classes, selection)),
         };
         let j = serde_json::json!({
             "dataset": table.path.display().to_string(),
@@ -261,9 +263,15 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-fn class_text(c: ClassCount) -> String {
+fn class_text(c: ClassCount, selection: ClassSelection) -> String {
     match c {
         ClassCount::Fixed(k) => k.to_string(),
-        ClassCount::Auto { min, max } => format!("auto:{min}-{max}"),
+        ClassCount::Auto { min, max } => format!(
+            "auto:{min}-{max} by {}",
+            match selection {
+                ClassSelection::Bic => "bic",
+                ClassSelection::SlipCv => "slip_cv",
+            }
+        ),
     }
 }

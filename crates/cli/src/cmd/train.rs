@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{anyhow, bail, Context, Result};
-use slipmap_learn::{ClassCount, Scenario, SlipEm};
+use slipmap_learn::{ClassCount, ClassSelection, Scenario, SlipEm};
 
 use crate::table::{featurize, FeatureKind, SampleRow, SampleTable, Split};
 
@@ -96,6 +96,7 @@ pub fn run(args: Args) -> Result<()> {
         .seed(args.fit.seed)
         .nonneg(args.fit.nonneg)
         .sub_components(args.fit.sub_components)
+        .class_selection(args.fit.selection()?)
         .outlier(args.fit.outlier == "on")
         .feature_spec(Some(spec));
     let mut model = params
@@ -140,9 +141,14 @@ pub fn run(args: Args) -> Result<()> {
 /// EM settings shared by `slipmap train` and `slipmap eval`.
 #[derive(Debug, clap::Args)]
 pub struct FitArgs {
-    /// Number of terrain classes, or `auto` (BIC); default: the number of distinct labels (else 3).
+    /// Number of terrain classes, or `auto` / `auto:MIN-MAX` (chosen by `--class-selection`);
+    /// default: the number of distinct labels (else 3).
     #[arg(long)]
     pub classes: Option<String>,
+    /// How `--classes auto` chooses K: `bic` or `slip_cv` (time-blocked cross-validated slip
+    /// error of the paper's EM).
+    #[arg(long, default_value = "bic", value_parser = ["bic", "slip_cv"])]
+    pub class_selection: String,
     /// k-means++ restarts per fit.
     #[arg(long, default_value_t = 10)]
     pub restarts: usize,
@@ -162,6 +168,13 @@ pub struct FitArgs {
 }
 
 impl FitArgs {
+    /// The `--class-selection` value.
+    pub fn selection(&self) -> Result<ClassSelection> {
+        self.class_selection
+            .parse()
+            .map_err(|e| anyhow!("--class-selection: {e}"))
+    }
+
     /// The class count from `--classes`, else the number of distinct labels (else 3), and where
     /// it came from (`--classes`, the table's labels, `default`).
     pub fn class_count(&self, n_labels: usize) -> Result<(ClassCount, &'static str)> {
