@@ -80,7 +80,11 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
         let Ok(m) = m else { break };
         if &*m.topic == grid_topic {
             if let Ok(g) = m.decode::<GridMap>() {
-                let l = [grid_layer(&g, "slope_deg"), grid_layer(&g, "terrain_class")];
+                let l = [
+                    grid_layer(&g, "slope_deg"),
+                    grid_layer(&g, "terrain_class"),
+                    grid_layer(&g, "slip_mean_pct"),
+                ];
                 layers.insert(g.header.stamp.to_nanos(), l);
             }
         } else if let Ok(g) = m.decode::<OccupancyGrid>() {
@@ -114,7 +118,7 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
         match m.decode::<OccupancyGrid>() {
             Ok(g) => {
                 let mut f = costmap_frame(&g, params.cell_m);
-                if let Some([slope, class]) = layers.get(&f.stamp_ns) {
+                if let Some([slope, class, slip]) = layers.get(&f.stamp_ns) {
                     let n = f.slip_pct.len();
                     let finite = |l: &[f32]| -> Vec<Option<f64>> {
                         l.iter()
@@ -123,6 +127,9 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
                     };
                     if let Some(l) = slope.as_deref().filter(|l| l.len() == n) {
                         f.slope_deg = finite(l);
+                    }
+                    if let Some(l) = slip.as_deref().filter(|l| l.len() == n) {
+                        f.grid_slip_pct = finite(l);
                     }
                     if let Some(l) = class.as_deref().filter(|l| l.len() == n) {
                         // A class id is a small whole number; anything else is no class.
@@ -144,7 +151,7 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
     Ok(scorer.finish())
 }
 
-/// A grid map's layer `name` (`slope_deg`, `terrain_class`) in the costmap's row-major layout
+/// A grid map's layer `name` (`slope_deg`, `terrain_class`, `slip_mean_pct`) in the costmap's row-major layout
 /// (NaN = no value); `None` when it is not square or lacks the layer.
 fn grid_layer(g: &GridMap, name: &str) -> Option<Vec<f32>> {
     let k = g.layers.iter().position(|l| l == name)?;
@@ -189,6 +196,7 @@ pub fn costmap_frame(g: &OccupancyGrid, cell_m: f64) -> CostmapFrame {
             .collect(),
         slope_deg: Vec::new(),
         learnt_class: Vec::new(),
+        grid_slip_pct: Vec::new(),
     }
 }
 

@@ -55,7 +55,9 @@ Definitions:
   K of the left camera_info, base_link -> left optical frame of /tf_static and the true pose
   nearest the image stamp, fell inside the image (0 <= u < width, 0 <= v < height) at most 6 m
   (horizontal) from base_link. Known cells ahead never in view are counted
-  (`ahead.known_cells_never_seen`).
+  (`ahead.known_cells_never_seen`). Seen cells ahead left unknown are counted by what the grid
+  map of the same stamp says (`ahead.unknown_seen`, and by 1 m range band): no slope, a slope
+  but no predicted slip, a predicted slip the costmap masks, or no grid map.
 - Per terrain class (truth): MAE, bias, cells and coverage ahead.
 - Baselines on the same known cells: terrain-blind (mean over terrains of the curves at the
   true slope) and constant 0.

@@ -59,6 +59,40 @@ pub struct AheadScore {
     pub seen_cells_per_costmap: Option<f64>,
     /// Known cells ahead that had never been in view by the truth (VO drift, edge of view).
     pub known_cells_never_seen: u64,
+    /// Why the seen cells ahead that are unknown in the costmap are unknown, summed over the
+    /// costmaps (from the grid map published with each costmap).
+    pub unknown_seen: UnknownSeen,
+    /// The same by horizontal range from base_link, 1 m bands from 1 m.
+    pub unknown_seen_by_range: Vec<UnknownBand>,
+}
+
+/// [`UnknownSeen`] of one range band ahead.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct UnknownBand {
+    /// Near edge (m).
+    pub min_m: f64,
+    /// Far edge (m).
+    pub max_m: f64,
+    /// Seen cells ahead in the band, summed over the costmaps.
+    pub seen_cells: u64,
+    /// Why those left unknown are.
+    #[serde(flatten)]
+    pub unknown: UnknownSeen,
+}
+
+/// Seen cells ahead left unknown by the costmap, by what the grid map of the same stamp says.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct UnknownSeen {
+    /// Outside the costmap's extent.
+    pub outside_costmap: u64,
+    /// No grid map with the costmap's stamp and layout.
+    pub no_grid_map: u64,
+    /// The grid map has no slope for the cell (no plane fit: too few stereo points, occluded).
+    pub no_slope: u64,
+    /// A slope but no predicted slip (no features, no model yet, or a failed prediction).
+    pub no_prediction: u64,
+    /// A predicted slip the costmap leaves out (beyond `max_extrapolation_deg`).
+    pub masked: u64,
 }
 
 /// A baseline on all known cells (flattened) and on the known cells ahead.

@@ -7,7 +7,7 @@ use super::breakdown::{AheadCell, Breakdown};
 use super::metrics::{percent, ratio, ErrorStats};
 use super::report::{
     round3, BaselineScore, Baselines, CellSkips, ClassAhead, ClassScore, CostmapCounts,
-    CostmapScore, ImageCounts, Stats,
+    CostmapScore, ImageCounts, Stats, UnknownBand, UnknownSeen,
 };
 use super::truth::{heading_rad, CellMiss, Truth};
 use super::view::{CameraView, SeenCells};
@@ -43,6 +43,9 @@ pub struct CostmapFrame {
     /// slipmap's learnt class per cell, same layout (the grid map's `terrain_class` layer);
     /// empty when the outputs have no grid map for this stamp.
     pub learnt_class: Vec<Option<u8>>,
+    /// slipmap's predicted slip (%) per cell before the costmap's masking, same layout (the
+    /// grid map's `slip_mean_pct` layer); empty when the outputs have no grid map for this stamp.
+    pub grid_slip_pct: Vec<Option<f64>>,
 }
 
 impl CostmapFrame {
@@ -53,6 +56,16 @@ impl CostmapFrame {
             0..=100 => Some(f64::from(v)),
             _ => Some(f64::NAN),
         }
+    }
+
+    /// Row-major index of the cell holding the odom point (x, y) (m), if inside the grid.
+    pub fn index_of(&self, x_m: f64, y_m: f64) -> Option<usize> {
+        let (dx, dy) = (x_m - self.origin_x_m, y_m - self.origin_y_m);
+        let (s, c) = self.yaw_rad.sin_cos();
+        let (gx, gy) = (c * dx + s * dy, -s * dx + c * dy);
+        let (col, row) = ((gx / self.cell_m).floor(), (gy / self.cell_m).floor());
+        (col >= 0.0 && row >= 0.0 && col < self.width as f64 && row < self.height as f64)
+            .then(|| row as usize * self.width + col as usize)
     }
 
     /// Odom centre (m) of the cell at row-major index `i`.
@@ -67,6 +80,27 @@ impl CostmapFrame {
             self.origin_x_m + c * gx - s * gy,
             self.origin_y_m + s * gx + c * gy,
         )
+    }
+}
+
+/// Counts the seen cell at odom (x, y) in `u` when the costmap leaves it unknown, by reason.
+pub(super) fn count_unknown(f: &CostmapFrame, x: f64, y: f64, u: &mut UnknownSeen) {
+    let Some(i) = f.index_of(x, y) else {
+        u.outside_costmap += 1;
+        return;
+    };
+    if f.slip_pct.get(i).copied().flatten().is_some() {
+        return;
+    }
+    let n = f.slip_pct.len();
+    if f.slope_deg.len() != n || f.grid_slip_pct.len() != n {
+        u.no_grid_map += 1;
+    } else if f.slope_deg[i].is_none() {
+        u.no_slope += 1;
+    } else if f.grid_slip_pct[i].is_none() {
+        u.no_prediction += 1;
+    } else {
+        u.masked += 1;
     }
 }
 
@@ -90,6 +124,9 @@ struct Acc {
     zero_ahead: ErrorStats,
     seen_ahead: u64,
     known_ahead_never_seen: u64,
+    unknown_seen: UnknownSeen,
+    /// Seen cells and unknown reasons per 1 m range band (band b: b..b+1 m).
+    unknown_by_range: Vec<(u64, UnknownSeen)>,
     classes: BTreeMap<u8, ClassAcc>,
     breakdown: Breakdown,
     costmaps: CostmapCounts,
@@ -258,6 +295,14 @@ impl Scorer {
                 continue;
             }
             a.seen_ahead += 1;
+            count_unknown(f, x, y, &mut a.unknown_seen);
+            let band = (x - base.0).hypot(y - base.1).floor().max(0.0) as usize;
+            if a.unknown_by_range.len() <= band {
+                a.unknown_by_range
+                    .resize(band + 1, (0, UnknownSeen::default()));
+            }
+            a.unknown_by_range[band].0 += 1;
+            count_unknown(f, x, y, &mut a.unknown_by_range[band].1);
             if let Ok(c) = truth.grid.cell(x, y) {
                 if let Some(k) = a.classes.get_mut(&c.class_id) {
                     k.seen_ahead += 1;
@@ -312,6 +357,19 @@ impl Scorer {
                 known_cells_per_costmap: round3(per_map(a.ahead.n())),
                 seen_cells_per_costmap: round3(per_map(a.seen_ahead)),
                 known_cells_never_seen: a.known_ahead_never_seen,
+                unknown_seen: a.unknown_seen,
+                unknown_seen_by_range: a
+                    .unknown_by_range
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, (n, _))| *n > 0)
+                    .map(|(b, (n, u))| UnknownBand {
+                        min_m: b as f64,
+                        max_m: b as f64 + 1.0,
+                        seen_cells: *n,
+                        unknown: *u,
+                    })
+                    .collect(),
             },
             baselines: Baselines {
                 terrain_blind: baseline(&a.blind_all, &a.blind_ahead),

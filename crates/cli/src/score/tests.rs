@@ -80,6 +80,7 @@ fn costmap(stamp_ns: i64, known: &[(i32, i32, f64)]) -> CostmapFrame {
         slip_pct,
         slope_deg: Vec::new(),
         learnt_class: Vec::new(),
+        grid_slip_pct: Vec::new(),
     }
 }
 
@@ -159,6 +160,11 @@ fn hand_made_costmaps_give_the_expected_errors_and_coverage() {
     assert!(near(a.stats.mae_pct, 3.0) && near(a.stats.bias_pct, -1.0));
     assert!(near3(a.stats.rmse_pct, 14f64.sqrt()));
     assert_eq!(a.known_cells_never_seen, 1);
+    // Every seen cell ahead is known or unknown for a reason (no grid maps here); by range too.
+    assert_eq!(a.unknown_seen.no_grid_map + 3, a.seen_cells);
+    let banded: u64 = a.unknown_seen_by_range.iter().map(|b| b.seen_cells).sum();
+    assert_eq!(banded, a.seen_cells);
+    assert_eq!(a.unknown_seen_by_range[0].min_m, 1.0);
     // Seen ahead: the whole wedge at 1 s and at 3 s, nothing at 2 s.
     let wedge = Wedge::default();
     let front = wedge.cells((0.0, 0.0), 0.0, 0.4);
@@ -275,4 +281,44 @@ fn no_costmaps_and_no_cells_give_nulls() {
     assert!(j["ahead"]["coverage_pct"].is_null());
     assert!(j["baselines"]["terrain_blind"]["ahead"]["mae_pct"].is_null());
     assert_eq!(j["costmaps"]["scored"], 1);
+}
+
+#[test]
+fn unknown_seen_cells_are_counted_by_what_the_grid_map_says() {
+    use super::report::UnknownSeen;
+    use super::scorer::count_unknown;
+    // A 40 x 40 costmap over [-8, 8]^2 turned by 90 deg about its origin: (x, y) odom lies in
+    // grid column floor((y + 8) / 0.4), row floor(-(x + 8) / 0.4) when x < -8.
+    let mut f = costmap(S, &[(0, 0, 5.0)]);
+    assert_eq!(f.index_of(0.1, 0.1), Some(20 * 40 + 20));
+    assert_eq!(f.index_of(-8.1, 0.0), None);
+    f.yaw_rad = PI / 2.0;
+    assert_eq!(f.index_of(-8.1, -7.9), Some(0));
+    assert_eq!(f.index_of(-8.1, 8.1), None);
+    assert_eq!(f.index_of(-7.9, -7.9), None);
+    f.yaw_rad = 0.0;
+    let mut u = UnknownSeen::default();
+    // known, outside, and unknown without a grid map
+    count_unknown(&f, 0.1, 0.1, &mut u);
+    count_unknown(&f, 9.0, 0.1, &mut u);
+    count_unknown(&f, 1.1, 0.1, &mut u);
+    assert_eq!(
+        u,
+        UnknownSeen {
+            outside_costmap: 1,
+            no_grid_map: 1,
+            ..Default::default()
+        }
+    );
+    // cell (1, 0) no slope; (2, 0) slope, no slip; (3, 0) both (masked)
+    f.slope_deg = vec![None; 1600];
+    f.grid_slip_pct = vec![None; 1600];
+    for (ix, slope, slip) in [(2, Some(3.0), None), (3, Some(9.0), Some(40.0))] {
+        f.slope_deg[20 * 40 + 20 + ix] = slope;
+        f.grid_slip_pct[20 * 40 + 20 + ix] = slip;
+    }
+    for x in [0.5, 0.9, 1.3] {
+        count_unknown(&f, x, 0.1, &mut u);
+    }
+    assert_eq!((u.no_slope, u.no_prediction, u.masked), (1, 1, 1));
 }
