@@ -76,7 +76,8 @@ fn default_params_learn_and_predict_ahead_on_grey_and_colour_cameras() {
         let known = c["ahead"]["cells"].as_u64().unwrap();
         let coverage = c["ahead"]["coverage_pct"].as_f64().unwrap();
         assert!(known > 1000, "{encoding}: {known} known cells ahead");
-        assert!(coverage >= 40.0, "{encoding}: coverage ahead {coverage} %");
+        // (measured 80.0, 79.8, 79.8 % since planes far ahead accept their stereo noise)
+        assert!(coverage >= 65.0, "{encoding}: coverage ahead {coverage} %");
         let mae = c["ahead"]["mae_pct"].as_f64().unwrap();
         assert!(mae.is_finite() && mae < 10.0, "{encoding}: MAE ahead {mae}");
         reports.push(r);
@@ -89,18 +90,19 @@ fn default_params_learn_and_predict_ahead_on_grey_and_colour_cameras() {
 /// Judging seeds (>= 1000: held-out photos, never used to choose defaults), small and short
 /// enough for CI: 320x240, 150 s each.
 const HELD_OUT_SEEDS: &str = "1000..1003";
-/// Least coverage ahead (%) on each of them (measured 42.5, 48.7, 68.2 %; the first model comes
-/// after 20 samples, and costmaps before it count as unknown).
-const COVERAGE_FLOOR_PCT: f64 = 35.0;
+/// Least coverage ahead (%) on each of them (measured 70.0, 60.5, 66.5 %; 42.5, 48.7, 68.2 before
+/// plane fits far ahead accepted their expected stereo noise; the first model comes after 20
+/// samples, and costmaps before it count as unknown).
+const COVERAGE_FLOOR_PCT: f64 = 55.0;
 /// Largest MAE ahead as a multiple of the terrain-blind baseline's (floored at 1 point); measured
-/// 1.23, 1.00, 1.67.
-const TERRAIN_BLIND_BOUND: f64 = 2.5;
+/// 0.99, 0.89, 1.42.
+const TERRAIN_BLIND_BOUND: f64 = 2.0;
 /// Largest MAE ahead on any one world as a multiple of constant 0's: no world much worse than no
-/// map. Measured 0.62, 1.01, 0.41: on 1001 at this size the oracle-slope terrain-blind baseline
-/// (3.87) is no better than constant 0 (3.85) either, so one world is not held to beat it.
+/// map. Measured 0.62, 0.94, 0.36: on 1001 at this size the oracle-slope terrain-blind baseline
+/// (3.98) is no better than constant 0 (3.77) either, so one world is not held to beat it.
 const CONSTANT_0_BOUND: f64 = 1.1;
-/// Largest mean MAE ahead over the worlds as a fraction of constant 0's mean (measured 0.69).
-const MEAN_CONSTANT_0_BOUND: f64 = 0.85;
+/// Largest mean MAE ahead over the worlds as a fraction of constant 0's mean (measured 0.66).
+const MEAN_CONSTANT_0_BOUND: f64 = 0.8;
 
 #[test]
 fn held_out_randomized_worlds_are_predicted_ahead() {

@@ -10,6 +10,7 @@ pub mod error;
 mod frames;
 pub mod input;
 mod lookahead;
+mod noise;
 pub mod output;
 pub mod params;
 mod patches;

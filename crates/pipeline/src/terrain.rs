@@ -16,6 +16,7 @@ use slipmap_geometry::StereoRig;
 use crate::error::{PipelineError, Result};
 use crate::frames::SyncedFrame;
 use crate::input::DropReason;
+use crate::noise::PointNoise;
 use crate::params::Params;
 use crate::state::{CellInfo, FramePose};
 
@@ -174,6 +175,8 @@ pub(crate) struct Terrain {
     tilt_height: Option<TiltHeight>,
     /// Cells whose neighbourhood got points at the previous frame.
     changed: BTreeSet<CellIdx>,
+    /// Stereo noise of the last frame's points (the rig, matching scale and camera height).
+    noise: PointNoise,
 }
 
 impl Terrain {
@@ -192,6 +195,7 @@ impl Terrain {
             matcher: None,
             tilt_height: None,
             changed: BTreeSet::new(),
+            noise: PointNoise::default(),
         })
     }
 
@@ -270,6 +274,12 @@ impl Terrain {
             }
         };
         let rig = StereoRig::new(*camera, b_m, 0.0).map_err(|_| DropReason::BadCameraInfo)?;
+        self.noise = PointNoise::new(
+            camera.fx_px,
+            b_m,
+            ds,
+            pose.base_from_optical.translation.vector.z,
+        );
         Ok(points_in_odom(
             &rig,
             &disparity,
@@ -361,11 +371,13 @@ impl Terrain {
                     self.points.map.get(*n).map_or(0, |v| v.len()) >= MIN_NEIGHBOUR_POINTS
                 });
             let nb = self.points.neighbourhood(c);
+            let range_m = (grid.centre(c) - robot_xy).norm();
+            let max_rms_m = self.noise.rms_limit_m(plane_params.max_rms_m, range_m);
             let fit = seen
                 .then(|| fit_plane_robust(&nb, &plane_params).ok())
                 .flatten()
                 .filter(|f| {
-                    f.rms_residual_m <= plane_params.max_rms_m
+                    f.rms_residual_m <= max_rms_m
                         && (f.n_inliers as f64) >= plane_params.min_inlier_frac * f.n_points as f64
                         && f.tilt_deg() <= MAX_PLANE_TILT_DEG
                 });
@@ -819,6 +831,39 @@ mod tests {
             }
         }
         v
+    }
+
+    #[test]
+    fn far_cells_keep_a_plane_through_the_stereo_noise_expected_there() {
+        let params = Params::default();
+        let grid = CellGrid::new(params.cell_m).unwrap();
+        // A flat neighbourhood 5 m ahead whose points scatter +-0.12 m off the ground (RMS
+        // about 0.08 m, over the 0.05 m floor), as a 240 px, 0.19 m rig matched at half
+        // resolution sees it from 1.3 m up.
+        let mut rng = 1u64;
+        let noisy: Vec<Point3<f64>> = block(-1, 1, 0.0, 12)
+            .into_iter()
+            .map(|p| {
+                rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1);
+                let u = ((rng >> 11) as f64) / (1u64 << 53) as f64;
+                p + Vector3::z() * (0.24 * u - 0.12)
+            })
+            .collect();
+        let robot = Point2::new(-5.0, 0.0);
+        let c = CellIdx::new(0, 0);
+        let run = |noise: PointNoise| {
+            let mut terrain = Terrain::new(grid, &params).unwrap();
+            terrain.noise = noise;
+            let mut cells = CellMap::new(grid, params.window_m).unwrap();
+            terrain.add_points(&noisy, &robot, &mut cells, 0, &params);
+            cells.get(c).and_then(|i| i.plane)
+        };
+        assert!(run(PointNoise::default()).is_none());
+        let plane = run(PointNoise::new(240.0, 0.19, 2, 1.3)).expect("a plane");
+        let (along, across) = plane.slopes_deg(0.0);
+        assert!(along.abs() < 2.0 && across.abs() < 2.0, "{along} {across}");
+        // the same points 1 m ahead are too rough for that rig's noise there
+        assert!(PointNoise::new(240.0, 0.19, 2, 1.3).rms_limit_m(0.05, 1.0) < 0.06);
     }
 
     #[test]
