@@ -19,7 +19,7 @@ pub enum ParamError {
 }
 
 /// Every error slipmap-learn returns.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum LearnError {
     /// A training parameter was rejected by `check()`.
     #[error(transparent)]
@@ -111,8 +111,8 @@ pub enum LearnError {
         what: String,
     },
     /// The model text is not valid JSON for a model.
-    #[error("model JSON: {0}")]
-    Json(String),
+    #[error("model JSON")]
+    Json(#[from] serde_json::Error),
 }
 
 /// Result alias of slipmap-learn.

@@ -589,13 +589,12 @@ impl SlipModel {
 
     /// Model as pretty JSON text (format version [`MODEL_FORMAT_VERSION`]).
     pub fn to_json(&self) -> Result<String> {
-        serde_json::to_string_pretty(&self.file).map_err(|e| LearnError::Json(e.to_string()))
+        serde_json::to_string_pretty(&self.file).map_err(LearnError::Json)
     }
 
     /// Parses and validates a model from JSON text (rejects wrong version or shapes).
     pub fn from_json(text: &str) -> Result<Self> {
-        let v: serde_json::Value =
-            serde_json::from_str(text).map_err(|e| LearnError::Json(e.to_string()))?;
+        let v: serde_json::Value = serde_json::from_str(text).map_err(LearnError::Json)?;
         if let Some(found) = v.get("version").and_then(|x| x.as_u64()) {
             if found != u64::from(MODEL_FORMAT_VERSION) {
                 return Err(LearnError::ModelVersion {
@@ -604,8 +603,7 @@ impl SlipModel {
                 });
             }
         }
-        let f: SlipModelFile =
-            serde_json::from_value(v).map_err(|e| LearnError::Json(e.to_string()))?;
+        let f: SlipModelFile = serde_json::from_value(v).map_err(LearnError::Json)?;
         SlipModel::try_from(f)
     }
 }
@@ -613,6 +611,14 @@ impl SlipModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_json_error_keeps_the_parser_error_as_its_source() {
+        let e = SlipModel::from_json("{not json").unwrap_err();
+        assert!(matches!(e, LearnError::Json(_)), "{e:?}");
+        let src = std::error::Error::source(&e).expect("the serde_json error");
+        assert!(src.to_string().contains("line 1"), "{src}");
+    }
 
     fn toy() -> SlipModel {
         let classes = vec![
