@@ -8,13 +8,13 @@
 mod common;
 
 use std::path::Path;
-use std::process::Command;
 
-use common::{output_ok, shared_data, simulate, slipmap_bin, workspace_root};
+use common::{replay_defaults, shared_data, simulate};
 use image::{DynamicImage, ImageFormat, RgbImage};
 use slipmap_bag::{BagReader, BagWriter, QosProfile, WriterOptions};
 use slipmap_msgs::sensor_msgs::{CompressedImage, Image};
 use slipmap_msgs::RosMessage;
+use slipmap_pipeline::input::compressed_topic;
 
 /// Copies `src` to `dst` with every rgb8 `sensor_msgs/Image` re-encoded as `format` on
 /// `<topic>/compressed` (the raw image topics are left out).
@@ -41,7 +41,7 @@ fn transcode(src: &Path, dst: &Path, format: ImageFormat) -> usize {
             };
             n_images += 1;
             (
-                format!("{}/compressed", m.topic),
+                compressed_topic(&m.topic),
                 CompressedImage::TYPE_NAME.to_string(),
                 CompressedImage::SCHEMA_TEXT,
                 slipmap_msgs::encode_cdr(&c).unwrap(),
@@ -60,19 +60,6 @@ fn transcode(src: &Path, dst: &Path, format: ImageFormat) -> usize {
     n_images
 }
 
-fn replay(bag: &Path, out: &Path) -> serde_json::Value {
-    let mut c = Command::new(slipmap_bin());
-    c.arg("replay")
-        .arg(bag)
-        .arg("--params")
-        .arg(workspace_root().join("config/slipmap.yaml"))
-        .arg("--out")
-        .arg(out)
-        .args(["--quiet", "--no-timing"]);
-    output_ok(&mut c, "replay");
-    serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
-}
-
 #[test]
 fn compressed_images_replay_like_raw_ones() {
     if shared_data().is_none() {
@@ -86,9 +73,9 @@ fn compressed_images_replay_like_raw_ones() {
     let n = transcode(&raw, &png, ImageFormat::Png);
     assert!(n > 100, "{n} images");
     assert_eq!(transcode(&raw, &jpeg, ImageFormat::Jpeg), n);
-    let r_raw = replay(&raw, &tmp.path().join("out_raw"));
-    let r_png = replay(&png, &tmp.path().join("out_png"));
-    let r_jpeg = replay(&jpeg, &tmp.path().join("out_jpeg"));
+    let r_raw = replay_defaults(&raw, &tmp.path().join("out_raw"));
+    let r_png = replay_defaults(&png, &tmp.path().join("out_png"));
+    let r_jpeg = replay_defaults(&jpeg, &tmp.path().join("out_jpeg"));
     // Lossless: the same run.
     for k in ["samples", "models", "costmaps", "frames"] {
         assert_eq!(r_png[k], r_raw[k], "{k}");

@@ -10,7 +10,7 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use common::{output_ok, shared_data, slipmap_bin, workspace_root};
+use common::{output_ok, replay_defaults, shared_data, slipmap_bin, workspace_root};
 
 /// Simulated seconds of each bag: one lap of the park world at 320x240 (the first model comes
 /// after 20 samples; costmaps before it are all unknown and count against coverage).
@@ -30,19 +30,6 @@ fn simulate(encoding: &str, out: &Path) {
         .args(["--seed", "1", "--encoding", encoding, "--out"])
         .arg(out);
     output_ok(&mut c, "sim");
-}
-
-fn replay_defaults(bag: &Path, out: &Path) -> serde_json::Value {
-    let mut c = Command::new(slipmap_bin());
-    c.arg("replay")
-        .arg(bag)
-        .arg("--params")
-        .arg(workspace_root().join("config/slipmap.yaml"))
-        .arg("--out")
-        .arg(out)
-        .args(["--quiet", "--no-timing"]);
-    output_ok(&mut c, "replay");
-    serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
 }
 
 #[test]

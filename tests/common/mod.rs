@@ -160,3 +160,19 @@ pub fn wait_timeout(
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
 }
+
+/// `slipmap replay BAG --params config/slipmap.yaml --out OUT` (the shipped defaults, quiet, no
+/// timing) and its report.json.
+pub fn replay_defaults(bag: &std::path::Path, out: &std::path::Path) -> serde_json::Value {
+    let mut c = std::process::Command::new(slipmap_bin());
+    c.arg("replay")
+        .arg(bag)
+        .arg("--params")
+        .arg(workspace_root().join("config/slipmap.yaml"))
+        .arg("--out")
+        .arg(out)
+        .args(["--quiet", "--no-timing"]);
+    output_ok(&mut c, "replay");
+    let report = std::fs::read_to_string(out.join("report.json")).expect("report.json");
+    serde_json::from_str(&report).expect("report.json is JSON")
+}

@@ -128,16 +128,29 @@ pub enum ClassSelection {
     SlipCv,
 }
 
+impl ClassSelection {
+    /// The name used in parameters and reports (`bic`, `slip_cv`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ClassSelection::Bic => "bic",
+            ClassSelection::SlipCv => "slip_cv",
+        }
+    }
+}
+
 impl FromStr for ClassSelection {
     type Err = ParamError;
     /// Parses `bic` or `slip_cv`.
     fn from_str(s: &str) -> std::result::Result<Self, ParamError> {
-        match s.trim() {
-            "bic" => Ok(ClassSelection::Bic),
-            "slip_cv" => Ok(ClassSelection::SlipCv),
-            other => Err(ParamError::OutOfRange {
+        let s = s.trim();
+        match [ClassSelection::Bic, ClassSelection::SlipCv]
+            .into_iter()
+            .find(|c| c.name() == s)
+        {
+            Some(c) => Ok(c),
+            None => Err(ParamError::OutOfRange {
                 field: "class_selection",
-                value: other.to_string(),
+                value: s.to_string(),
                 rule: "bic or slip_cv",
             }),
         }

@@ -440,14 +440,20 @@ impl Pipeline {
             odom_from_base,
             odom_from_level_base,
         };
-        let points = self
+        let (points, noise) = self
             .terrain
             .points_in_odom(f, &pose, baseline_m, &self.params)?;
         let robot = odom_from_base.translation.vector;
         let robot_xy = Point2::new(robot.x, robot.y);
         let (params, drops) = (&self.params, &mut self.drops);
-        self.terrain
-            .add_points(&points, &robot_xy, &mut self.cells, self.n_frames, params);
+        self.terrain.add_points(
+            &points,
+            noise,
+            &robot_xy,
+            &mut self.cells,
+            self.n_frames,
+            params,
+        );
         self.appearance
             .take_patches(&f.left, &pose, &mut self.cells, params, drops);
         let (cells, samples) = (&mut self.cells, &mut self.samples);

@@ -175,8 +175,6 @@ pub(crate) struct Terrain {
     tilt_height: Option<TiltHeight>,
     /// Cells whose neighbourhood got points at the previous frame.
     changed: BTreeSet<CellIdx>,
-    /// Stereo noise of the last frame's points (the rig, matching scale and camera height).
-    noise: PointNoise,
 }
 
 impl Terrain {
@@ -195,7 +193,6 @@ impl Terrain {
             matcher: None,
             tilt_height: None,
             changed: BTreeSet::new(),
-            noise: PointNoise::default(),
         })
     }
 
@@ -228,14 +225,15 @@ impl Terrain {
     /// The frame's stereo points in the levelled odom frame within `max_range_m` (horizontal)
     /// of base_link: from its disparity image (rescaled to our focal length) or from the
     /// internal matcher on the pair shrunk `stereo_factor` times, every [`POINT_STRIDE_PX`]-th
-    /// full-resolution pixel.
+    /// full-resolution pixel; with the off-plane noise expected of them (the rig, matching scale
+    /// and camera height).
     pub fn points_in_odom(
         &mut self,
         frame: &SyncedFrame,
         pose: &FramePose,
         baseline_m: f64,
         params: &Params,
-    ) -> std::result::Result<Vec<Point3<f64>>, DropReason> {
+    ) -> std::result::Result<(Vec<Point3<f64>>, PointNoise), DropReason> {
         let camera = &pose.camera;
         let (w, h) = frame.left.picture.size_px();
         // Disparity, on a grid `ds` times coarser than the image (1 = full resolution).
@@ -274,19 +272,14 @@ impl Terrain {
             }
         };
         let rig = StereoRig::new(*camera, b_m, 0.0).map_err(|_| DropReason::BadCameraInfo)?;
-        self.noise = PointNoise::new(
+        let noise = PointNoise::new(
             camera.fx_px,
             b_m,
             ds,
             pose.base_from_optical.translation.vector.z,
         );
-        Ok(points_in_odom(
-            &rig,
-            &disparity,
-            ds,
-            pose,
-            params.max_range_m,
-        ))
+        let points = points_in_odom(&rig, &disparity, ds, pose, params.max_range_m);
+        Ok((points, noise))
     }
 
     /// Matches a pair already shrunk `plan.factor` times; the matcher is rebuilt when the plan
@@ -318,6 +311,7 @@ impl Terrain {
     pub fn add_points(
         &mut self,
         points_in_odom: &[Point3<f64>],
+        noise: PointNoise,
         robot_xy: &Point2<f64>,
         cells: &mut CellMap<CellInfo>,
         n_frames: u64,
@@ -372,7 +366,7 @@ impl Terrain {
                 });
             let nb = self.points.neighbourhood(c);
             let range_m = (grid.centre(c) - robot_xy).norm();
-            let max_rms_m = self.noise.rms_limit_m(plane_params.max_rms_m, range_m);
+            let max_rms_m = noise.rms_limit_m(plane_params.max_rms_m, range_m);
             let fit = seen
                 .then(|| fit_plane_robust(&nb, &plane_params).ok())
                 .flatten()
@@ -648,7 +642,10 @@ mod tests {
         let grid = CellGrid::new(params.cell_m).unwrap();
         let mut terrain = Terrain::new(grid, &params).unwrap();
         // The right camera info's baseline is unused with a disparity image.
-        let got = terrain.points_in_odom(&frame, &pose, 0.0, &params).unwrap();
+        let got = terrain
+            .points_in_odom(&frame, &pose, 0.0, &params)
+            .unwrap()
+            .0;
         let b_m = 300.0 * 0.1 / camera.fx_px;
         let want = former_loop(&disp, w, h, 1, &camera, b_m, &pose, params.max_range_m);
         assert!(want.len() > 500, "only {} points", want.len());
@@ -800,7 +797,10 @@ mod tests {
         };
         let params = Params::default();
         let mut terrain = Terrain::new(CellGrid::new(params.cell_m).unwrap(), &params).unwrap();
-        let pts = terrain.points_in_odom(&frame, &pose, b_m, &params).unwrap();
+        let pts = terrain
+            .points_in_odom(&frame, &pose, b_m, &params)
+            .unwrap()
+            .0;
         assert!(pts.len() > 2000, "{} points", pts.len());
         assert!(on_ground(&pts) > 0.98, "{}", on_ground(&pts));
         assert!(below(&pts) < 0.012, "{}", below(&pts));
@@ -811,7 +811,10 @@ mod tests {
             stereo_downsample: 1,
             ..Params::default()
         };
-        let pts = terrain.points_in_odom(&frame, &pose, b_m, &short).unwrap();
+        let pts = terrain
+            .points_in_odom(&frame, &pose, b_m, &short)
+            .unwrap()
+            .0;
         assert!(on_ground(&pts) > 0.97, "{}", on_ground(&pts));
     }
 
@@ -853,9 +856,8 @@ mod tests {
         let c = CellIdx::new(0, 0);
         let run = |noise: PointNoise| {
             let mut terrain = Terrain::new(grid, &params).unwrap();
-            terrain.noise = noise;
             let mut cells = CellMap::new(grid, params.window_m).unwrap();
-            terrain.add_points(&noisy, &robot, &mut cells, 0, &params);
+            terrain.add_points(&noisy, noise, &robot, &mut cells, 0, &params);
             cells.get(c).and_then(|i| i.plane)
         };
         assert!(run(PointNoise::default()).is_none());
@@ -882,7 +884,14 @@ mod tests {
                 .map(|p| p + Vector3::z() * 0.03),
         );
         for k in 0..6 {
-            terrain.add_points(&first, &robot, &mut cells, k, &params);
+            terrain.add_points(
+                &first,
+                PointNoise::default(),
+                &robot,
+                &mut cells,
+                k,
+                &params,
+            );
         }
         let tilted = cells.get(c).and_then(|i| i.plane).unwrap();
         assert!(
@@ -893,10 +902,24 @@ mod tests {
         // Later, nearer views see only the cells ahead (c has left the image), on the flat ground.
         let ahead = block(1, 1, 0.0, 12);
         for k in 6..14 {
-            terrain.add_points(&ahead, &robot, &mut cells, k, &params);
+            terrain.add_points(
+                &ahead,
+                PointNoise::default(),
+                &robot,
+                &mut cells,
+                k,
+                &params,
+            );
         }
         // One more frame that sees none of them: the final refit.
-        terrain.add_points(&block(5, 5, 0.0, 12), &robot, &mut cells, 14, &params);
+        terrain.add_points(
+            &block(5, 5, 0.0, 12),
+            PointNoise::default(),
+            &robot,
+            &mut cells,
+            14,
+            &params,
+        );
         let plane = cells.get(c).and_then(|i| i.plane).unwrap();
         assert!(
             plane.slopes_deg(0.0).0.abs() < 0.1,
@@ -916,7 +939,7 @@ mod tests {
         // robot started there). While in view the cell has a plane (for the costmap)...
         let pts = block(-1, 0, 0.1, 12);
         for k in 0..3 {
-            terrain.add_points(&pts, &robot, &mut cells, k, &params);
+            terrain.add_points(&pts, PointNoise::default(), &robot, &mut cells, k, &params);
         }
         let c = CellIdx::new(0, 0);
         assert!(cells.get(c).and_then(|i| i.plane).is_some());
@@ -924,13 +947,34 @@ mod tests {
         // keeps the plane it had in view.
         let in_view = cells.get(c).and_then(|i| i.plane).unwrap();
         let elsewhere = block(6, 6, 0.0, 12);
-        terrain.add_points(&elsewhere, &robot, &mut cells, 3, &params);
+        terrain.add_points(
+            &elsewhere,
+            PointNoise::default(),
+            &robot,
+            &mut cells,
+            3,
+            &params,
+        );
         assert_eq!(cells.get(c).and_then(|i| i.plane), Some(in_view));
         // Seen again with the row ahead, it gets its plane back.
         for k in 4..6 {
-            terrain.add_points(&block(1, 1, 0.1, 12), &robot, &mut cells, k, &params);
+            terrain.add_points(
+                &block(1, 1, 0.1, 12),
+                PointNoise::default(),
+                &robot,
+                &mut cells,
+                k,
+                &params,
+            );
         }
-        terrain.add_points(&elsewhere, &robot, &mut cells, 6, &params);
+        terrain.add_points(
+            &elsewhere,
+            PointNoise::default(),
+            &robot,
+            &mut cells,
+            6,
+            &params,
+        );
         let plane = cells.get(c).and_then(|i| i.plane).unwrap();
         assert!((plane.slopes_deg(0.0).0 - 0.1f64.atan().to_degrees()).abs() < 0.1);
     }

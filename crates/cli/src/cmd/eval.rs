@@ -266,12 +266,6 @@ pub fn run(args: Args) -> Result<()> {
 fn class_text(c: ClassCount, selection: ClassSelection) -> String {
     match c {
         ClassCount::Fixed(k) => k.to_string(),
-        ClassCount::Auto { min, max } => format!(
-            "auto:{min}-{max} by {}",
-            match selection {
-                ClassSelection::Bic => "bic",
-                ClassSelection::SlipCv => "slip_cv",
-            }
-        ),
+        ClassCount::Auto { min, max } => format!("auto:{min}-{max} by {}", selection.name()),
     }
 }

@@ -95,6 +95,19 @@ pub struct UnknownSeen {
     pub masked: u64,
 }
 
+impl UnknownSeen {
+    /// The counts of `self` and `o` added.
+    pub fn plus(self, o: &UnknownSeen) -> UnknownSeen {
+        UnknownSeen {
+            outside_costmap: self.outside_costmap + o.outside_costmap,
+            no_grid_map: self.no_grid_map + o.no_grid_map,
+            no_slope: self.no_slope + o.no_slope,
+            no_prediction: self.no_prediction + o.no_prediction,
+            masked: self.masked + o.masked,
+        }
+    }
+}
+
 /// A baseline on all known cells (flattened) and on the known cells ahead.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct BaselineScore {

@@ -124,8 +124,8 @@ struct Acc {
     zero_ahead: ErrorStats,
     seen_ahead: u64,
     known_ahead_never_seen: u64,
-    unknown_seen: UnknownSeen,
-    /// Seen cells and unknown reasons per 1 m range band (band b: b..b+1 m).
+    /// Seen cells and unknown reasons per 1 m range band (band b: b..b+1 m); their sum is the
+    /// report's total.
     unknown_by_range: Vec<(u64, UnknownSeen)>,
     classes: BTreeMap<u8, ClassAcc>,
     breakdown: Breakdown,
@@ -295,7 +295,6 @@ impl Scorer {
                 continue;
             }
             a.seen_ahead += 1;
-            count_unknown(f, x, y, &mut a.unknown_seen);
             let band = (x - base.0).hypot(y - base.1).floor().max(0.0) as usize;
             if a.unknown_by_range.len() <= band {
                 a.unknown_by_range
@@ -357,7 +356,10 @@ impl Scorer {
                 known_cells_per_costmap: round3(per_map(a.ahead.n())),
                 seen_cells_per_costmap: round3(per_map(a.seen_ahead)),
                 known_cells_never_seen: a.known_ahead_never_seen,
-                unknown_seen: a.unknown_seen,
+                unknown_seen: a
+                    .unknown_by_range
+                    .iter()
+                    .fold(UnknownSeen::default(), |t, (_, u)| t.plus(u)),
                 unknown_seen_by_range: a
                     .unknown_by_range
                     .iter()
