@@ -1,6 +1,6 @@
 //! rosbag2-layout MCAP reader and writer (metadata.yaml included).
 //!
-//! Bags written here follow the layout measured in `shared/docs/INTEROP.md`: header profile `ros2`,
+//! Bags written here follow the layout measured in `docs/INTEROP.md`: header profile `ros2`,
 //! schemas `pkg/msg/Type` encoded `ros2msg` (the full schema text from [`slipmap_msgs::RosMessage`]),
 //! messages `cdr` with the 4-byte encapsulation header, channel metadata `offered_qos_profiles`
 //! (rosbag2 YAML) and `topic_type_hash`, a Metadata record `rosbag2` carrying the serialized

@@ -1,4 +1,4 @@
-//! Sample-table CSV reader (format: shared/docs/DATASETS.md) for `slipmap eval`, `train` and
+//! Sample-table CSV reader (format: docs/DATASETS.md) for `slipmap eval`, `train` and
 //! `predict`. Every malformed cell is an error naming the file, the line and the column.
 //!
 //! # How image featurization plugs in (`--features rg|texton`)

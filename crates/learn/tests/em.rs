@@ -458,7 +458,7 @@ fn table1(rows: &[Row], outlier: bool) -> Vec<(f64, f64)> {
     sums
 }
 
-/// Python reference on sim_table1_dev.csv (shared/docs/DATASETS.md, shared/ref/README.md:
+/// Python reference on sim_table1_dev.csv (docs/DATASETS.md, shared/ref/README.md:
 /// `sim_table1.py --from-csv`, 20 runs): (class error %, slip MAE %) for unsupervised,
 /// automatic, supervised.
 const REFERENCE: [(f64, f64); 3] = [(36.0, 8.40), (20.38, 4.81), (15.46, 3.98)];

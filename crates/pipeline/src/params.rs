@@ -165,7 +165,7 @@ pub struct Params {
     pub min_speed_pct: f64,
     /// Publish the status message every n processed frames.
     pub status_every_frames: i64,
-    /// Data directory: sample log and model snapshots (DESIGN.md section 5).
+    /// Data directory: sample log and model snapshots (docs/DESIGN.md section 5).
     pub data_dir: String,
     /// Reload the sample log and latest model from `data_dir` on start.
     pub load_on_start: bool,

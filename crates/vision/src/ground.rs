@@ -11,7 +11,7 @@
 use crate::error::{Result, VisionError};
 use crate::patch::PatchRef;
 
-/// Lattice samples per side of a rectified cell (0.4 m / 16 = 2.5 cm).
+/// Lattice samples per side of a rectified cell (0.4 m / 32 = 1.25 cm).
 pub const GROUND_N_SIDE: usize = 32;
 /// Floor (grey level, 0..1) added to the mean before contrasts are normalised by it.
 const CONTRAST_FLOOR: f64 = 0.02;

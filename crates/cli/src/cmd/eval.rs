@@ -2,7 +2,7 @@
 //! Table I (unsupervised, automatic, supervised), predicts its `test` split and reports the
 //! mean class error (learnt classes matched to labels by the Hungarian algorithm for the
 //! unsupervised and automatic scenarios), slip MAE and RMSE, and the gap closed by automatic
-//! supervision (shared/docs/DATASETS.md).
+//! supervision (docs/DATASETS.md).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -20,7 +20,7 @@ use crate::table::{featurize, FeatureKind, SampleRow, SampleTable, Split};
 /// Command-line arguments of `slipmap eval`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Sample table (CSV, shared/docs/DATASETS.md).
+    /// Sample table (CSV, docs/DATASETS.md).
     pub table: PathBuf,
     /// Appearance features: the table's f0.. columns, or computed from patches.
     #[arg(long, value_enum, default_value = "given")]

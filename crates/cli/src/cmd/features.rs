@@ -19,7 +19,7 @@ use crate::table::{SampleRow, SampleTable, Split};
 /// Command-line arguments of `slipmap features`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Sample table with a `patch` column (CSV, shared/docs/DATASETS.md).
+    /// Sample table with a `patch` column (CSV, docs/DATASETS.md).
     pub table: PathBuf,
     /// Feature kind: `rg` (mean normalised colour) or `texton` (texton histogram + Isomap).
     #[arg(long, default_value = "texton", value_parser = ["rg", "texton"])]

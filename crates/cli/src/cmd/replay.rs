@@ -632,6 +632,21 @@ pub fn build_report(
     let mut curve_err = Vec::new();
     for s in &run.samples {
         if let Some(t) = truth_of(s, run) {
+            tracing::debug!(
+                target: "slipmap::truth",
+                sample = s.sample_id,
+                cell_ix = s.cell_ix,
+                cell_iy = s.cell_iy,
+                slope_deg = s.slope_deg,
+                true_slope_deg = t.slope_deg,
+                lateral_slope_deg = s.lateral_slope_deg,
+                traverse_s = (s.traverse_end_stamp.to_nanos() - s.traverse_start_stamp.to_nanos())
+                    as f64
+                    * 1e-9,
+                n_slip = s.n_slip_measurements,
+                traverse_start_ns = s.traverse_start_stamp.to_nanos(),
+                "sample against the simulator's truth"
+            );
             slope_err.push(s.slope_deg - t.slope_deg);
             slip_err.push(s.slip_pct - t.slip_pct);
             curve_err.push(s.slip_pct - t.curve_pct);

@@ -1,4 +1,4 @@
-//! `slipmap replay --table FILE`: the replay's samples as a sample table (shared/docs/DATASETS.md
+//! `slipmap replay --table FILE`: the replay's samples as a sample table (docs/DATASETS.md
 //! columns), so `slipmap eval` and `slipmap train` can study what the robot learnt from.
 //!
 //! Rows are in stamp order; `split` is `train` for the first half and `test` for the rest (the

@@ -11,7 +11,7 @@ use crate::table::{featurize, FeatureKind, SampleRow, SampleTable, Split};
 /// Command-line arguments of `slipmap train`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Sample table (CSV, shared/docs/DATASETS.md).
+    /// Sample table (CSV, docs/DATASETS.md).
     pub table: PathBuf,
     /// Output model JSON.
     #[arg(long)]
