@@ -145,3 +145,84 @@ fn middlebury_motorcycle_bad2_below_measured_threshold() {
     assert!(r.density_pct > 88.0, "density {:.2} %", r.density_pct);
     assert!(r.avg_err_px < 1.1, "avg err {:.3} px", r.avg_err_px);
 }
+
+/// Share (%) of valid matches more than 1 px off, and density (%), on a brick-like pattern: a
+/// mortar line every `period` px across and every 8 px down (bricks offset by half a period on
+/// alternate rows), each brick its own shade plus pixel noise, shifted `d_px` between the views.
+fn brick_wrong_and_density(uniqueness_pct: u32, period: usize, d_px: usize) -> (f64, f64) {
+    let (w, h) = (320u32, 240u32);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let shades: Vec<f64> = (0..4096).map(|_| rng.gen_range(0.55..0.75)).collect();
+    let value = |x: i64, y: i64, rng: &mut ChaCha8Rng| -> u8 {
+        let row = y.div_euclid(8);
+        let xs = x + if row % 2 == 0 { 0 } else { period as i64 / 2 };
+        let col = xs.div_euclid(period as i64);
+        let mortar = xs.rem_euclid(period as i64) < 2 || y.rem_euclid(8) < 2;
+        let base = if mortar {
+            0.25
+        } else {
+            shades[((row * 64 + col).rem_euclid(4096)) as usize]
+        };
+        ((base + rng.gen_range(-0.03..0.03)) * 255.0).clamp(0.0, 255.0) as u8
+    };
+    let mut left = GrayImage::new(w, h);
+    let mut right = GrayImage::new(w, h);
+    for y in 0..h {
+        for x in 0..w {
+            left.put_pixel(x, y, Luma([value(i64::from(x), i64::from(y), &mut rng)]));
+            // The right view sees the same surface point d px further left.
+            let xr = i64::from(x) + d_px as i64;
+            right.put_pixel(x, y, Luma([value(xr, i64::from(y), &mut rng)]));
+        }
+    }
+    let p = SgmParams::default()
+        .num_disparities(48)
+        .uniqueness_pct(uniqueness_pct);
+    let disp = SgmMatcher::new(p).unwrap().compute(&left, &right).unwrap();
+    let (mut valid, mut wrong, mut all) = (0usize, 0usize, 0usize);
+    for v in 8..h as usize - 8 {
+        for u in 60..w as usize - 8 {
+            all += 1;
+            if let Some(d) = disp.get(u, v).filter(|d| d.is_finite()) {
+                valid += 1;
+                if (f64::from(d) - d_px as f64).abs() > 1.0 {
+                    wrong += 1;
+                }
+            }
+        }
+    }
+    (
+        100.0 * wrong as f64 / valid.max(1) as f64,
+        100.0 * valid as f64 / all as f64,
+    )
+}
+
+/// The ground matcher's 15 % margin (crates/pipeline terrain.rs) against the default 5 % on
+/// near-periodic texture, where a wrong match at one brick's offset costs almost as little as
+/// the right one. Measured (2026-12-22): wrong 4.05 -> 3.35 %, 8.77 -> 7.13 %, 13.61 -> 10.75 %
+/// of the valid matches (ratios 0.83, 0.81, 0.79), density 83.3 -> 77.2, 78.7 -> 70.2,
+/// 66.9 -> 51.7 %.
+#[test]
+fn a_stricter_uniqueness_margin_leaves_fewer_wrong_matches_on_bricks() {
+    for (period, d) in [(12, 20), (16, 9), (20, 30)] {
+        let loose = brick_wrong_and_density(5, period, d);
+        let strict = brick_wrong_and_density(15, period, d);
+        eprintln!(
+            "bricks every {period} px, d {d} px: uniqueness 5 % wrong {:.2} % of {:.1} % valid; \
+             15 % wrong {:.2} % of {:.1} %",
+            loose.0, loose.1, strict.0, strict.1
+        );
+        assert!(
+            loose.0 > 2.0 && strict.0 <= 0.88 * loose.0,
+            "period {period}: wrong {:.2} % -> {:.2} %",
+            loose.0,
+            strict.0
+        );
+        assert!(
+            strict.1 >= 45.0 && strict.1 < loose.1,
+            "period {period}: density {:.1} % -> {:.1} %",
+            loose.1,
+            strict.1
+        );
+    }
+}

@@ -56,6 +56,15 @@ const MAX_MATCH_DISPARITIES: usize = 256;
 /// Matching cost (matched pixels x disparities) up to which automatic downsampling keeps the
 /// finest factor; above it the factor is doubled (up to 4). A 320x240 pair with 64 disparities.
 const MATCH_COST_BUDGET: usize = 320 * 240 * 64;
+/// Uniqueness margin (%) of the ground matcher: a winner within 15 % of a non-adjacent
+/// disparity's cost is left unmatched (the matcher's default is 5 %). Repetitive ground (bricks,
+/// regular paving) matched at a neighbouring period tilts a cell's plane: tuning seed 35
+/// (800x600, 1.43 m up) slope RMS on driven cells 1.62 -> 1.06 deg (its brick and one paving
+/// photo: 2.6 and 3.1 -> 1.3 and 1.9 deg without sensor noise); tuning seeds 1, 3-8 unchanged
+/// (0.525 -> 0.523 deg, MAE ahead 2.75 -> 2.77, coverage 73.4 -> 73.8 %). 25 % gave better
+/// slopes still but a higher MAE ahead (2.88). crates/geometry tests/stereo.rs has the
+/// synthetic brick case.
+const GROUND_UNIQUENESS_PCT: u32 = 15;
 
 /// How the internal matcher runs on one rig: the downsampling factor and the disparity range.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -291,7 +300,9 @@ impl Terrain {
         plan: StereoPlan,
     ) -> std::result::Result<DisparityMap, DropReason> {
         if self.matcher.as_ref().is_none_or(|(p, _)| *p != plan) {
-            let p = SgmParams::default().num_disparities(plan.num_disparities);
+            let p = SgmParams::default()
+                .num_disparities(plan.num_disparities)
+                .uniqueness_pct(GROUND_UNIQUENESS_PCT);
             let m = SgmMatcher::new(p).map_err(|_| DropReason::StereoFailed)?;
             self.matcher = Some((plan, m));
         }

@@ -183,6 +183,21 @@ pub(crate) fn make_sample(
         }
     };
     let (lon, lat) = plane.slopes_deg(tr.heading_rad);
+    let centre = grid.centre(cs.cell);
+    let (sin_h, cos_h) = tr.heading_rad.sin_cos();
+    let (dx, dy) = (plane.centroid.x - centre.x, plane.centroid.y - centre.y);
+    tracing::debug!(
+        target: "slipmap::sample",
+        sample = id,
+        slope_deg = lon,
+        heading_deg = tr.heading_rad.to_degrees(),
+        plane_points = plane.n_points,
+        plane_inliers = plane.n_inliers,
+        plane_rms_m = plane.rms_residual_m,
+        centroid_ahead_m = dx * cos_h + dy * sin_h,
+        centroid_left_m = -dx * sin_h + dy * cos_h,
+        "sample's plane"
+    );
     Ok(Sample {
         id,
         stamp_ns,

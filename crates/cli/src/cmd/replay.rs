@@ -639,6 +639,7 @@ pub fn build_report(
                 cell_iy = s.cell_iy,
                 slope_deg = s.slope_deg,
                 true_slope_deg = t.slope_deg,
+                true_class = t.class,
                 lateral_slope_deg = s.lateral_slope_deg,
                 traverse_s = (s.traverse_end_stamp.to_nanos() - s.traverse_start_stamp.to_nanos())
                     as f64

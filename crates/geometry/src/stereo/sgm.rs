@@ -97,6 +97,13 @@ impl SgmParams {
         self
     }
 
+    /// Sets the uniqueness margin (%): a winner within this much of a non-adjacent disparity's
+    /// cost is left invalid (0 disables).
+    pub fn uniqueness_pct(mut self, pct: u32) -> Self {
+        self.uniqueness_pct = pct;
+        self
+    }
+
     /// Checks every field, naming the offending one.
     pub fn check(&self) -> Result<()> {
         check_param(
