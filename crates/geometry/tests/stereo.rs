@@ -178,7 +178,10 @@ fn brick_wrong_and_density(uniqueness_pct: u32, period: usize, d_px: usize) -> (
     let p = SgmParams::default()
         .num_disparities(48)
         .uniqueness_pct(uniqueness_pct);
-    let disp = SgmMatcher::new(p).unwrap().compute(&left, &right).unwrap();
+    let disp = SgmMatcher::new(p)
+        .expect("valid matcher parameters")
+        .compute(&left, &right)
+        .expect("same-size images");
     let (mut valid, mut wrong, mut all) = (0usize, 0usize, 0usize);
     for v in 8..h as usize - 8 {
         for u in 60..w as usize - 8 {
