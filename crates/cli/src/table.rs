@@ -323,7 +323,9 @@ pub enum FeatureKind {
     Texton,
     /// Ground-patch statistics (brightness, contrast, blotchiness) of the crop, grey.
     Ground,
-    /// Ground-patch statistics plus normalised chromaticity of the mean colour.
+    /// Ground-patch statistics plus normalised chromaticity of the mean colour (spelled as the
+    /// `features` parameter; `ground-colour` is accepted too).
+    #[value(name = "ground_colour", alias = "ground-colour")]
     GroundColour,
 }
 
@@ -483,5 +485,25 @@ mod tests {
             featurize(FeatureKind::Given, &t, &rows, &rows).unwrap().0[0],
             vec![0.1, 0.2]
         );
+    }
+
+    #[test]
+    fn feature_kinds_parse_as_the_parameter_spells_them() {
+        use clap::ValueEnum;
+        for (text, kind) in [
+            ("ground_colour", FeatureKind::GroundColour),
+            ("ground-colour", FeatureKind::GroundColour),
+            ("ground", FeatureKind::Ground),
+            ("texton", FeatureKind::Texton),
+        ] {
+            assert_eq!(FeatureKind::from_str(text, false), Ok(kind), "{text}");
+            assert_eq!(
+                FeatureKind::from_str(kind.name(), false),
+                Ok(kind),
+                "{}",
+                kind.name()
+            );
+        }
+        assert!(FeatureKind::from_str("groundcolour", false).is_err());
     }
 }
