@@ -847,6 +847,25 @@ mod tests {
         v
     }
 
+    /// `Terrain::add_points` with the fixed 0.05 m gate only (no stereo noise model).
+    fn add_points(
+        terrain: &mut Terrain,
+        points: &[Point3<f64>],
+        robot: &Point2<f64>,
+        cells: &mut CellMap<CellInfo>,
+        n_frames: u64,
+        params: &Params,
+    ) {
+        terrain.add_points(
+            points,
+            PointNoise::default(),
+            robot,
+            cells,
+            n_frames,
+            params,
+        );
+    }
+
     #[test]
     fn far_cells_keep_a_plane_through_the_stereo_noise_expected_there() {
         let params = Params::default();
@@ -895,14 +914,7 @@ mod tests {
                 .map(|p| p + Vector3::z() * 0.03),
         );
         for k in 0..6 {
-            terrain.add_points(
-                &first,
-                PointNoise::default(),
-                &robot,
-                &mut cells,
-                k,
-                &params,
-            );
+            add_points(&mut terrain, &first, &robot, &mut cells, k, &params);
         }
         let tilted = cells.get(c).and_then(|i| i.plane).unwrap();
         assert!(
@@ -913,19 +925,12 @@ mod tests {
         // Later, nearer views see only the cells ahead (c has left the image), on the flat ground.
         let ahead = block(1, 1, 0.0, 12);
         for k in 6..14 {
-            terrain.add_points(
-                &ahead,
-                PointNoise::default(),
-                &robot,
-                &mut cells,
-                k,
-                &params,
-            );
+            add_points(&mut terrain, &ahead, &robot, &mut cells, k, &params);
         }
         // One more frame that sees none of them: the final refit.
-        terrain.add_points(
+        add_points(
+            &mut terrain,
             &block(5, 5, 0.0, 12),
-            PointNoise::default(),
             &robot,
             &mut cells,
             14,
@@ -950,7 +955,7 @@ mod tests {
         // robot started there). While in view the cell has a plane (for the costmap)...
         let pts = block(-1, 0, 0.1, 12);
         for k in 0..3 {
-            terrain.add_points(&pts, PointNoise::default(), &robot, &mut cells, k, &params);
+            add_points(&mut terrain, &pts, &robot, &mut cells, k, &params);
         }
         let c = CellIdx::new(0, 0);
         assert!(cells.get(c).and_then(|i| i.plane).is_some());
@@ -958,34 +963,20 @@ mod tests {
         // keeps the plane it had in view.
         let in_view = cells.get(c).and_then(|i| i.plane).unwrap();
         let elsewhere = block(6, 6, 0.0, 12);
-        terrain.add_points(
-            &elsewhere,
-            PointNoise::default(),
-            &robot,
-            &mut cells,
-            3,
-            &params,
-        );
+        add_points(&mut terrain, &elsewhere, &robot, &mut cells, 3, &params);
         assert_eq!(cells.get(c).and_then(|i| i.plane), Some(in_view));
         // Seen again with the row ahead, it gets its plane back.
         for k in 4..6 {
-            terrain.add_points(
+            add_points(
+                &mut terrain,
                 &block(1, 1, 0.1, 12),
-                PointNoise::default(),
                 &robot,
                 &mut cells,
                 k,
                 &params,
             );
         }
-        terrain.add_points(
-            &elsewhere,
-            PointNoise::default(),
-            &robot,
-            &mut cells,
-            6,
-            &params,
-        );
+        add_points(&mut terrain, &elsewhere, &robot, &mut cells, 6, &params);
         let plane = cells.get(c).and_then(|i| i.plane).unwrap();
         assert!((plane.slopes_deg(0.0).0 - 0.1f64.atan().to_degrees()).abs() < 0.1);
     }

@@ -3,8 +3,10 @@
 //! its traverse, which becomes a [`Sample`] with the cell's patch features and its slope along
 //! the mean traverse heading.
 
+use nalgebra::{Point2, Rotation2};
 use slipmap_geometry::grid::{CellGrid, CellIdx};
 use slipmap_geometry::slip::{CellSlip, SlipMeter, SlipParams};
+use slipmap_geometry::slope::PlaneFit;
 
 use crate::error::{PipelineError, Result};
 use crate::input::DropReason;
@@ -184,25 +186,12 @@ pub(crate) fn make_sample(
     };
     let (lon, lat) = plane.slopes_deg(tr.heading_rad);
     let centre = grid.centre(cs.cell);
-    let (sin_h, cos_h) = tr.heading_rad.sin_cos();
-    let (dx, dy) = (plane.centroid.x - centre.x, plane.centroid.y - centre.y);
-    tracing::debug!(
-        target: "slipmap::sample",
-        sample = id,
-        slope_deg = lon,
-        heading_deg = tr.heading_rad.to_degrees(),
-        plane_points = plane.n_points,
-        plane_inliers = plane.n_inliers,
-        plane_rms_m = plane.rms_residual_m,
-        centroid_ahead_m = dx * cos_h + dy * sin_h,
-        centroid_left_m = -dx * sin_h + dy * cos_h,
-        "sample's plane"
-    );
+    log_sample_plane(id, &plane, &centre, tr.heading_rad, lon);
     Ok(Sample {
         id,
         stamp_ns,
         cell: cs.cell,
-        cell_centre_m: grid.centre(cs.cell),
+        cell_centre_m: centre,
         cell_m: params.cell_m,
         feature_kind: feature_kind.to_string(),
         features,
@@ -216,4 +205,32 @@ pub(crate) fn make_sample(
         traverse_start_ns: cs.enter_stamp_ns,
         traverse_end_ns: cs.exit_stamp_ns,
     })
+}
+
+/// Debug log (`slipmap::sample`) of the plane a sample's slope was read from: its points,
+/// inliers, inlier RMS (m) and centroid offset from the cell centre along and across the
+/// traverse heading. Nothing is computed unless that target is enabled at debug level.
+fn log_sample_plane(
+    id: u64,
+    plane: &PlaneFit,
+    centre: &Point2<f64>,
+    heading_rad: f64,
+    slope_deg: f64,
+) {
+    if !tracing::enabled!(target: "slipmap::sample", tracing::Level::DEBUG) {
+        return;
+    }
+    let offset = Rotation2::new(-heading_rad) * (plane.centroid.xy() - centre);
+    tracing::debug!(
+        target: "slipmap::sample",
+        sample = id,
+        slope_deg,
+        heading_deg = heading_rad.to_degrees(),
+        plane_points = plane.n_points,
+        plane_inliers = plane.n_inliers,
+        plane_rms_m = plane.rms_residual_m,
+        centroid_ahead_m = offset.x,
+        centroid_left_m = offset.y,
+        "sample's plane"
+    );
 }
