@@ -60,6 +60,7 @@ slipmap:
     curve_slope_scale_deg: 45.0
     curve_ridge: 0.000001
     curve_pool_samples: 0.0
+    final_curve_pool_samples: 0.0
     curve_trend: true
     max_extrapolation_deg: 4.0
     seed: 7

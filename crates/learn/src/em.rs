@@ -48,6 +48,7 @@ use crate::params::{
 };
 
 mod cv;
+mod pool;
 mod submix;
 
 /// Samples per chunk of a parallel pass (fixed, so sums do not depend on the thread count).
@@ -1887,6 +1888,9 @@ enum Init<'a> {
 pub(crate) fn fit(p: &SlipEmParams, ds: &SlipDataset) -> Result<SlipModel> {
     let prep = Prepared::new(ds, &p.basis)?;
     let mut model = fit_classes(&prep, p, ds)?;
+    if p.final_curve_pool_samples > 0.0 {
+        pool::pool_final_curves(&prep, p, ds, &mut model)?;
+    }
     if p.curve_trend {
         model.set_trend(fit_trend(&prep, p.ridge, slope_span_deg(ds.slope_deg())))?;
     }

@@ -272,6 +272,33 @@ impl SlipModel {
         }
     }
 
+    /// Replaces every class's slip curve: `theta` (n_classes x n_coefs, row-major) and residual
+    /// variances (%^2); the appearance part and the slope ranges are kept.
+    pub(crate) fn set_class_curves(&mut self, theta: &[f64], s2: &[f64]) -> Result<()> {
+        let p = self.file.basis.n_coefs();
+        let k = self.file.classes.len();
+        if theta.len() != k * p || s2.len() != k {
+            return Err(LearnError::Shape {
+                what: format!(
+                    "{} curve coefficients and {} variances for {k} classes of {p} coefficients",
+                    theta.len(),
+                    s2.len()
+                ),
+            });
+        }
+        if theta.iter().chain(s2).any(|v| !v.is_finite()) || s2.iter().any(|v| *v <= 0.0) {
+            return Err(LearnError::NonFinite {
+                what: "pooled slip curves",
+                index: 0,
+            });
+        }
+        for (j, c) in self.file.classes.iter_mut().enumerate() {
+            c.theta.copy_from_slice(&theta[j * p..(j + 1) * p]);
+            c.slip_var_pct2 = s2[j];
+        }
+        Ok(())
+    }
+
     /// Assembles and validates a model (shapes, finite values, SPD covariances, priors).
     pub fn build(
         n_features: usize,

@@ -185,6 +185,11 @@ pub struct SlipEmParams {
     /// this many samples lying on the curve of all classes pooled, spread over the pooled slopes
     /// (default 0: the paper's independent curves).
     pub curve_pool_samples: f64,
+    /// Partial pooling of the FINAL slip curves only (samples): once the classes are found (by
+    /// independent curves, so slip can still tell look-alike terrains apart), each class's curve
+    /// is refit on its samples as if it also had this many on the pooled shape, keeping its own
+    /// level (default 0: the paper's curves).
+    pub final_curve_pool_samples: f64,
     /// Carry each class's curve beyond its own training slopes along the trend of all classes
     /// (a curve fit on every sample; followed where it rises uphill or falls downhill) instead of
     /// holding it flat (default on; training is unchanged, only the model's curves beyond).
@@ -228,6 +233,7 @@ impl Default for SlipEmParams {
             nonneg: false,
             ridge: 1e-6,
             curve_pool_samples: 0.0,
+            final_curve_pool_samples: 0.0,
             curve_trend: true,
             cov_reg: 1e-6,
             var_floor_pct2: 1e-2,
@@ -285,6 +291,8 @@ impl SlipEmParams {
         ridge: f64,
         /// Sets the partial pooling of the slip curves (samples).
         curve_pool_samples: f64,
+        /// Sets the partial pooling of the final slip curves (samples).
+        final_curve_pool_samples: f64,
         /// Turns the shared-trend extension of the curves on or off.
         curve_trend: bool,
         /// Sets the covariance regulariser.
@@ -358,6 +366,13 @@ impl SlipEmParams {
             return range(
                 "curve_pool_samples",
                 self.curve_pool_samples.to_string(),
+                "finite and >= 0",
+            );
+        }
+        if !(self.final_curve_pool_samples.is_finite() && self.final_curve_pool_samples >= 0.0) {
+            return range(
+                "final_curve_pool_samples",
+                self.final_curve_pool_samples.to_string(),
                 "finite and >= 0",
             );
         }
@@ -485,6 +500,10 @@ mod tests {
         rejects(
             SlipEm::params(3).curve_pool_samples(-1.0),
             "curve_pool_samples",
+        );
+        rejects(
+            SlipEm::params(3).final_curve_pool_samples(f64::INFINITY),
+            "final_curve_pool_samples",
         );
     }
     #[test]

@@ -135,6 +135,10 @@ pub struct Params {
     /// had this many samples on the shape of all classes pooled, keeping its own level (0: the
     /// paper's independent curves).
     pub curve_pool_samples: f64,
+    /// Partial pooling of the final slip curves only (samples): after the classes are found
+    /// with independent curves, each is refit as if it also had this many samples on the pooled
+    /// shape, keeping its own level (0: the paper's curves).
+    pub final_curve_pool_samples: f64,
     /// Carry each terrain's slip curve beyond the slopes it was driven on along the trend of
     /// all terrains (where that trend rises uphill or falls downhill) instead of holding it flat.
     pub curve_trend: bool,
@@ -225,6 +229,7 @@ impl Default for Params {
             curve_slope_scale_deg: 45.0,
             curve_ridge: 1e-6,
             curve_pool_samples: 0.0,
+            final_curve_pool_samples: 0.0,
             curve_trend: true,
             max_extrapolation_deg: 4.0,
             seed: 7,
@@ -445,6 +450,12 @@ impl Params {
             self.curve_pool_samples.is_finite() && self.curve_pool_samples >= 0.0,
             "curve_pool_samples",
             self.curve_pool_samples,
+            "finite and >= 0",
+        )?;
+        range(
+            self.final_curve_pool_samples.is_finite() && self.final_curve_pool_samples >= 0.0,
+            "final_curve_pool_samples",
+            self.final_curve_pool_samples,
             "finite and >= 0",
         )?;
         range(

@@ -344,6 +344,7 @@ pub fn em_params(params: &Params, scenario: Scenario) -> slipmap_learn::SlipEmPa
     p.basis.scaling.scale_deg = params.curve_slope_scale_deg;
     p.ridge = params.curve_ridge;
     p.curve_pool_samples = params.curve_pool_samples;
+    p.final_curve_pool_samples = params.final_curve_pool_samples;
     p.curve_trend = params.curve_trend;
     p
 }
