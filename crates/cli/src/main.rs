@@ -28,6 +28,8 @@ enum Command {
     Train(cmd::train::Args),
     /// Predict terrain class and slip for every row of a sample table with a saved model.
     Predict(cmd::predict::Args),
+    /// The node's learning on a sample table in stamp order: train on the first n rows, predict the next.
+    Prequential(cmd::prequential::Args),
     /// Compute appearance features (rg or texton) for a patch table and write them as f0.. columns.
     Features(cmd::features::Args),
     /// Run the stereo matcher on a rectified pair, with Middlebury metrics when ground truth is given.
@@ -56,6 +58,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Train(a) => cmd::train::run(a),
         Command::Predict(a) => cmd::predict::run(a),
+        Command::Prequential(a) => cmd::prequential::run(a),
         Command::Features(a) => cmd::features::run(a),
         Command::Stereo(a) => cmd::stereo::run(a),
         Command::Bag(a) => cmd::bag::run(a),

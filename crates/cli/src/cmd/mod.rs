@@ -7,6 +7,7 @@ pub mod features;
 pub mod node;
 pub mod play;
 pub mod predict;
+pub mod prequential;
 pub mod replay;
 pub mod replay_table;
 pub mod score;

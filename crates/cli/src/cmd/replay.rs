@@ -322,7 +322,7 @@ fn score_costmaps(
     if run.truth_grid.is_none() || run.truth_curves.is_none() || run.n_costmaps == 0 {
         return None;
     }
-    crate::cmd::score::score_bags(outputs, bag, params)
+    crate::cmd::score::score_bags(outputs, bag, params, None)
         .map_err(|e| tracing::warn!("costmap score not computed: {e:#}"))
         .ok()
 }

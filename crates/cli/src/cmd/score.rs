@@ -10,16 +10,18 @@ use anyhow::{bail, Context, Result};
 use nalgebra::Isometry3;
 use slipmap_bag::BagReader;
 use slipmap_geometry::camera::PinholeCamera;
+use slipmap_learn::Scenario;
 use slipmap_msgs::grid_map_msgs::GridMap;
 use slipmap_msgs::nav_msgs::{OccupancyGrid, Odometry};
 use slipmap_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
-use slipmap_msgs::slipmap_msgs::TerrainCurves;
+use slipmap_msgs::slipmap_msgs::{SlipSample, TerrainCurves};
 use slipmap_msgs::tf2_msgs::TFMessage;
 use slipmap_pipeline::input::{compressed_topic, isometry, unit_quaternion, TfEdge};
-use slipmap_pipeline::Params;
+use slipmap_pipeline::{em_params, Params};
 use slipmap_sim::topics::{LEFT_OPTICAL_FRAME, TRUTH_CURVES, TRUTH_GRID, TRUTH_POSE};
 
 use crate::cmd::replay::load_params;
+use crate::score::cells::CellRow;
 use crate::score::grid::GridFrame;
 use crate::score::{
     CameraView, CostmapFrame, CostmapScore, Curve, PoseTrack, Scorer, Truth, TruthCurves,
@@ -43,13 +45,18 @@ pub struct Args {
     /// Parameter overrides `name:=value`.
     #[arg(short = 'p', long = "param")]
     pub overrides: Vec<String>,
+    /// Write every known cell of every costmap here (CSV: stamp, cell registered to the truth,
+    /// whether it is ahead, range, bearing, true and learnt class, true and predicted slope,
+    /// predicted, true, terrain-blind and human-supervised slip).
+    #[arg(long)]
+    pub cells: Option<PathBuf>,
 }
 
 /// Runs `slipmap score`.
 pub fn run(args: Args) -> Result<()> {
     let params = load_params(args.params.as_deref(), &args.overrides)?;
     let outputs = outputs_file(&args.outputs);
-    let score = score_bags(&outputs, &args.truth, &params)?;
+    let score = score_bags(&outputs, &args.truth, &params, args.cells.as_deref())?;
     print!("{}", score.table());
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&score.to_json())? + "\n";
@@ -69,16 +76,30 @@ pub fn outputs_file(p: &Path) -> PathBuf {
 }
 
 /// Scores the costmaps on `params.costmap_topic` of `outputs` against the truth in `truth_bag`.
-pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<CostmapScore> {
+/// With `cells_csv`, every known cell ahead is also written there (see `CellRow`).
+pub fn score_bags(
+    outputs: &Path,
+    truth_bag: &Path,
+    params: &Params,
+    cells_csv: Option<&Path>,
+) -> Result<CostmapScore> {
     let out = BagReader::open(outputs).with_context(|| format!("opening {}", outputs.display()))?;
     let topic = params.costmap_topic.as_str();
     let grid_topic = params.grid_map_topic.as_str();
-    // One pass for the last costmap stamp (how much truth to read) and the grid maps' slopes.
+    let samples_topic = params.samples_topic.as_str();
+    // One pass for the last costmap stamp (how much truth to read), the grid maps' slopes and
+    // the samples (cell centre, slope, slip) for the human-supervised baseline.
     let mut last_ns = None;
     let mut layers = BTreeMap::new();
-    for m in out.messages(Some(&[topic, grid_topic]))? {
+    let mut samples = Vec::new();
+    for m in out.messages(Some(&[topic, grid_topic, samples_topic]))? {
         let Ok(m) = m else { break };
-        if &*m.topic == grid_topic {
+        if &*m.topic == samples_topic {
+            if let Ok(s) = m.decode::<SlipSample>() {
+                let t = s.header.stamp.to_nanos();
+                samples.push((t, s.cell_x_m, s.cell_y_m, s.slope_deg, s.slip_pct));
+            }
+        } else if &*m.topic == grid_topic {
             if let Ok(g) = m.decode::<GridMap>() {
                 let l = [
                     grid_layer(&g, "slope_deg"),
@@ -106,6 +127,17 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
         params.cell_m,
         Wedge::default(),
     );
+    scorer.fit_supervised(
+        &samples,
+        &em_params(params, Scenario::Supervised),
+        (
+            params.min_train_samples.max(1) as usize,
+            params.retrain_every_samples.max(1) as usize,
+        ),
+    );
+    if cells_csv.is_some() {
+        scorer.record_cells();
+    }
     let mut undecodable = 0u64;
     for m in out.messages(Some(&[topic]))? {
         let m = match m {
@@ -147,6 +179,15 @@ pub fn score_bags(outputs: &Path, truth_bag: &Path, params: &Params) -> Result<C
     }
     if undecodable > 0 {
         tracing::warn!("{undecodable} {topic} messages could not be decoded (not scored)");
+    }
+    if let Some(p) = cells_csv {
+        let mut text = String::from(CellRow::CSV_HEADER);
+        text.push('\n');
+        for r in scorer.cell_rows() {
+            text.push_str(&r.csv());
+            text.push('\n');
+        }
+        std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(scorer.finish())
 }
@@ -214,10 +255,11 @@ fn missing(bag: &Path, topic: &str, ty: &str, why: &str) -> anyhow::Error {
 /// Reads the truth topics, the left camera and the left image stamps up to `until_ns`.
 fn read_truth(bag: &Path, params: &Params, until_ns: i64) -> Result<TruthInputs> {
     let reader = BagReader::open(bag).with_context(|| format!("opening {}", bag.display()))?;
-    let (image_t, info_t, tf_t) = (
+    let (image_t, info_t, tf_t, robot_t) = (
         params.left_image_topic.as_str(),
         params.left_info_topic.as_str(),
         params.tf_static_topic.as_str(),
+        params.tf_topic.as_str(),
     );
     let compressed_t = compressed_topic(image_t);
     let topics = [
@@ -228,8 +270,10 @@ fn read_truth(bag: &Path, params: &Params, until_ns: i64) -> Result<TruthInputs>
         &compressed_t,
         info_t,
         tf_t,
+        robot_t,
     ];
     let mut poses = Vec::new();
+    let mut robot = Vec::new();
     let (mut curves, mut grid, mut info) = (None, None, None);
     let mut edges = Vec::new();
     let mut images = Vec::new();
@@ -271,6 +315,21 @@ fn read_truth(bag: &Path, params: &Params, until_ns: i64) -> Result<TruthInputs>
                         .iter()
                         .filter_map(|e| TfEdge::try_from(e).ok()),
                 );
+            }
+        } else if t == robot_t {
+            // The robot's own odom -> base_link (costmaps are registered through it).
+            if let Ok(tf) = m.decode::<TFMessage>() {
+                for e in &tf.transforms {
+                    let (p, c) = (
+                        e.header.frame_id.trim_start_matches('/'),
+                        e.child_frame_id.trim_start_matches('/'),
+                    );
+                    if p == params.odom_frame && c == params.base_frame {
+                        if let Ok(edge) = TfEdge::try_from(e) {
+                            robot.push((e.header.stamp.to_nanos(), edge.parent_from_child));
+                        }
+                    }
+                }
             }
         } else if t == image_t {
             match m.decode::<Image>() {
@@ -325,6 +384,18 @@ fn read_truth(bag: &Path, params: &Params, until_ns: i64) -> Result<TruthInputs>
             params.base_frame
         )
     })?;
+    let robot_poses = if robot.is_empty() {
+        tracing::warn!(
+            "{}: no {robot_t} {} -> {}: costmaps are scored in the robot's odom frame as if it \
+             were the true one (odometry drift then shifts them against the truth)",
+            bag.display(),
+            params.odom_frame,
+            params.base_frame
+        );
+        None
+    } else {
+        Some(PoseTrack::new(robot, MAX_POSE_GAP_NS)?)
+    };
     let camera = PinholeCamera::from_k(&info.k, info.width, info.height)
         .map_err(|e| anyhow::anyhow!("left camera_info K / size: {e}"))?;
     Ok(TruthInputs {
@@ -332,6 +403,7 @@ fn read_truth(bag: &Path, params: &Params, until_ns: i64) -> Result<TruthInputs>
             grid: truth_grid(&grid)?,
             curves: truth_curves(&curves)?,
             poses: PoseTrack::new(poses, MAX_POSE_GAP_NS)?,
+            robot_poses,
         },
         view: CameraView {
             camera,

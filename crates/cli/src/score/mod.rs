@@ -4,10 +4,13 @@
 //! The definitions are [`DEFINITIONS`] (what `slipmap score --help` prints).
 
 pub mod breakdown;
+pub mod cells;
 pub mod grid;
 pub mod metrics;
+pub mod register;
 pub mod report;
 pub mod scorer;
+pub mod supervised;
 pub mod truth;
 pub mod view;
 pub mod wedge;

@@ -139,6 +139,8 @@ pub struct ClassAhead {
     pub coverage_pct: Option<f64>,
     /// MAE of the terrain-blind baseline on its known cells ahead.
     pub terrain_blind_mae_pct: Option<f64>,
+    /// The human-supervised baseline's errors on its known cells ahead that have it.
+    pub supervised: Stats,
     /// Errors of its known cells ahead by the learnt class the costmap's grid map gave them
     /// (class id as a string; empty without a `terrain_class` layer): which learnt classes this
     /// terrain is taken for, and what each costs.
@@ -171,6 +173,22 @@ pub struct CostmapCounts {
     pub skipped_out_of_order: u64,
     /// Skipped: resolution other than the scorer's cell size, or data size not width x height.
     pub skipped_bad_geometry: u64,
+    /// Scored without registration: the robot's own pose was missing at the stamp.
+    pub unregistered: u64,
+}
+
+/// How far the robot's own odometry was from the truth at the scored costmaps' stamps.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct PoseDrift {
+    /// How the costmaps were registered: `robot` (through the robot's own pose) or `odom`
+    /// (the robot's odom frame taken as the true one).
+    pub registration: &'static str,
+    /// Mean horizontal distance (m).
+    pub mean_m: Option<f64>,
+    /// Largest horizontal distance (m).
+    pub max_m: Option<f64>,
+    /// Largest yaw difference (deg, either sign).
+    pub max_yaw_deg: Option<f64>,
 }
 
 /// What happened to the left images (the camera-view bookkeeping).
@@ -213,6 +231,12 @@ pub struct CostmapScore {
     pub mae_ratio_to_terrain_blind_ahead: Option<f64>,
     /// Where the error ahead comes from (range bands, slope error, slope-only error).
     pub ahead_breakdown: super::breakdown::BreakdownScore,
+    /// The robot's odometry against the truth, and how the costmaps were registered.
+    pub pose_drift: PoseDrift,
+    /// Samples labelled with their true terrain for the human-supervised baseline.
+    pub supervised_samples: u64,
+    /// Samples left out of it (cell outside the truth grid or of unknown terrain).
+    pub supervised_samples_unlabelled: u64,
     /// Per terrain name (truth curves).
     pub per_class: BTreeMap<String, ClassScore>,
     /// Costmap counts.
@@ -311,6 +335,15 @@ impl CostmapScore {
             fmt(self.baselines.terrain_blind.all.mae_pct, false),
             fmt(self.baselines.constant_0.all.mae_pct, false)
         );
+        let d = &self.pose_drift;
+        let _ = writeln!(
+            s,
+            "  registered through the robot's pose: {}; odometry drift mean {} m, max {} m, yaw max {} deg",
+            if d.registration == "robot" { "yes" } else { "no (no odom -> base_link on /tf)" },
+            fmt(d.mean_m, false),
+            fmt(d.max_m, false),
+            fmt(d.max_yaw_deg, true)
+        );
         let b = &self.ahead_breakdown;
         let bands: Vec<String> = b
             .by_range
@@ -346,6 +379,45 @@ impl CostmapScore {
         if !sbands.is_empty() {
             let _ = writeln!(s, "  MAE ahead by true slope: {}", sbands.join("; "));
         }
+        let bbands: Vec<String> = b
+            .by_bearing
+            .iter()
+            .map(|r| {
+                format!(
+                    "{}-{} deg {} (blind {}, supervised {}, {} cells)",
+                    r.min_deg,
+                    r.max_deg,
+                    fmt(r.stats.mae_pct, false),
+                    fmt(r.terrain_blind_mae_pct, false),
+                    fmt(r.supervised_mae_pct, false),
+                    r.stats.cells
+                )
+            })
+            .collect();
+        if !bbands.is_empty() {
+            let _ = writeln!(
+                s,
+                "  MAE ahead by bearing off the heading: {}",
+                bbands.join("; ")
+            );
+        }
+        let tbands: Vec<String> = b
+            .by_time
+            .iter()
+            .map(|r| {
+                format!(
+                    "{}-{} s {} (blind {}, supervised {})",
+                    r.min_s,
+                    r.max_s,
+                    fmt(r.stats.mae_pct, false),
+                    fmt(r.terrain_blind_mae_pct, false),
+                    fmt(r.supervised_mae_pct, false),
+                )
+            })
+            .collect();
+        if !tbands.is_empty() {
+            let _ = writeln!(s, "  MAE ahead by time: {}", tbands.join("; "));
+        }
         if b.slope_error_deg.cells > 0 {
             let _ = writeln!(
                 s,
@@ -354,6 +426,19 @@ impl CostmapScore {
                 fmt(b.slope_error_deg.rms_deg, false),
                 fmt(b.perfect_model_at_predicted_slope.mae_pct, false),
                 fmt(b.slipmap_on_cells_with_slope.mae_pct, false)
+            );
+        }
+        if b.supervised_at_predicted_slope.cells > 0 {
+            let _ = writeln!(
+                s,
+                "  human-supervised baseline (a curve per true terrain from the run's {} samples, at these slopes): MAE {} (slipmap {} on the same {} cells); online, from the samples before each costmap: {} (slipmap {} on {} cells)",
+                self.supervised_samples,
+                fmt(b.supervised_at_predicted_slope.mae_pct, false),
+                fmt(b.slipmap_on_cells_with_supervised.mae_pct, false),
+                b.supervised_at_predicted_slope.cells,
+                fmt(b.supervised_online_at_predicted_slope.mae_pct, false),
+                fmt(b.slipmap_on_cells_with_supervised_online.mae_pct, false),
+                b.supervised_online_at_predicted_slope.cells
             );
         }
         let skipped = self.costmaps.skipped_outside_pose_range

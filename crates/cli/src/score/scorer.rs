@@ -4,11 +4,14 @@
 use std::collections::BTreeMap;
 
 use super::breakdown::{AheadCell, Breakdown};
+use super::cells::CellRow;
 use super::metrics::{percent, ratio, ErrorStats};
+use super::register::{drift, Planar};
 use super::report::{
     round3, BaselineScore, Baselines, CellSkips, ClassAhead, ClassScore, CostmapCounts,
-    CostmapScore, ImageCounts, Stats, UnknownBand, UnknownSeen,
+    CostmapScore, ImageCounts, PoseDrift, Stats, UnknownBand, UnknownSeen,
 };
+use super::supervised::{LabelledSample, SupervisedCurves};
 use super::truth::{heading_rad, CellMiss, Truth};
 use super::view::{CameraView, SeenCells};
 use super::wedge::Wedge;
@@ -109,6 +112,7 @@ struct ClassAcc {
     all: ErrorStats,
     ahead: ErrorStats,
     blind_ahead: ErrorStats,
+    supervised_ahead: ErrorStats,
     seen_ahead: u64,
     /// Errors ahead by the learnt class the costmap gave the cell.
     by_learnt: BTreeMap<u8, ErrorStats>,
@@ -129,6 +133,12 @@ struct Acc {
     unknown_by_range: Vec<(u64, UnknownSeen)>,
     classes: BTreeMap<u8, ClassAcc>,
     breakdown: Breakdown,
+    supervised_samples: u64,
+    supervised_samples_unlabelled: u64,
+    drift_sum_m: f64,
+    drift_n: u64,
+    drift_max_m: f64,
+    drift_max_yaw_deg: f64,
     costmaps: CostmapCounts,
     images: ImageCounts,
     cells: CellSkips,
@@ -145,6 +155,12 @@ pub struct Scorer {
     next_image: usize,
     seen: SeenCells,
     last_stamp_ns: Option<i64>,
+    first_stamp_ns: Option<i64>,
+    supervised: Option<SupervisedCurves>,
+    /// The same baseline as the robot could have had it: refit on the samples collected so far
+    /// (stamp of the newest sample used, curves), in stamp order.
+    supervised_online: Vec<(i64, SupervisedCurves)>,
+    cell_rows: Option<Vec<CellRow>>,
     acc: Acc,
 }
 
@@ -171,8 +187,84 @@ impl Scorer {
             next_image: 0,
             seen: SeenCells::new(cell_m),
             last_stamp_ns: None,
+            first_stamp_ns: None,
+            supervised: None,
+            supervised_online: Vec::new(),
+            cell_rows: None,
             acc,
         }
+    }
+
+    /// Keeps every known cell as a [`CellRow`] (see [`Scorer::cell_rows`]).
+    pub fn record_cells(&mut self) {
+        self.cell_rows.get_or_insert_with(Vec::new);
+    }
+
+    /// The known cells recorded since [`Scorer::record_cells`].
+    pub fn cell_rows(&self) -> &[CellRow] {
+        self.cell_rows.as_deref().unwrap_or_default()
+    }
+
+    /// The transform of the robot's odom frame to the true one at `stamp_ns`, given the true
+    /// pose then (identity without the robot's poses; `None` when they miss the stamp).
+    fn registration(&self, stamp_ns: i64, truth: &nalgebra::Isometry3<f64>) -> Option<Planar> {
+        match &self.truth.robot_poses {
+            None => Some(Planar::IDENTITY),
+            Some(track) => track
+                .nearest(stamp_ns)
+                .ok()
+                .map(|est| Planar::between(est, truth)),
+        }
+    }
+
+    /// Fits the human-supervised baseline (one curve per true terrain, see
+    /// [`SupervisedCurves`]) on the run's samples, given as (stamp (ns), cell centre x, y in
+    /// the robot's odom (m), slope (deg), measured slip (%)); each is registered like a costmap
+    /// at its stamp and labelled with the truth grid's terrain there (samples without a pose,
+    /// outside the grid or on unknown terrain are left out). Call before the costmaps.
+    ///
+    /// Also fits its online version on the schedule the node trains on: the first
+    /// `schedule.0` samples, then every `schedule.1` more (no training latency); each costmap
+    /// reads the newest fit whose samples all precede it.
+    pub fn fit_supervised(
+        &mut self,
+        samples: &[(i64, f64, f64, f64, f64)],
+        params: &slipmap_learn::SlipEmParams,
+        schedule: (usize, usize),
+    ) {
+        let mut samples = samples.to_vec();
+        samples.sort_by_key(|s| s.0);
+        let labelled: Vec<(i64, LabelledSample)> = samples
+            .iter()
+            .filter_map(|&(stamp_ns, x, y, slope_deg, slip_pct)| {
+                let truth = *self.truth.poses.nearest(stamp_ns).ok()?;
+                let (x, y) = self.registration(stamp_ns, &truth)?.apply(x, y);
+                let c = self.truth.grid.cell(x, y).ok()?;
+                self.truth.curves.get(c.class_id)?;
+                Some((
+                    stamp_ns,
+                    LabelledSample {
+                        class_id: c.class_id,
+                        slope_deg,
+                        slip_pct,
+                    },
+                ))
+            })
+            .collect();
+        self.acc.supervised_samples = labelled.len() as u64;
+        self.acc.supervised_samples_unlabelled = (samples.len() - labelled.len()) as u64;
+        let only: Vec<LabelledSample> = labelled.iter().map(|s| s.1).collect();
+        self.supervised = SupervisedCurves::fit(&only, params);
+        let (first, every) = (schedule.0.max(1), schedule.1.max(1));
+        self.supervised_online = (first..=only.len())
+            .step_by(every)
+            .filter_map(|n| {
+                Some((
+                    labelled[n - 1].0,
+                    SupervisedCurves::fit(&only[..n], params)?,
+                ))
+            })
+            .collect();
     }
 
     /// Adds the view of every image up to and including `stamp_ns`.
@@ -220,9 +312,41 @@ impl Scorer {
                 return;
             }
         };
+        let reg = match self.registration(f.stamp_ns, &pose) {
+            Some(r) => r,
+            None => {
+                self.acc.costmaps.unregistered += 1;
+                Planar::IDENTITY
+            }
+        };
+        if let Some(est) = self
+            .truth
+            .robot_poses
+            .as_ref()
+            .and_then(|t| t.nearest(f.stamp_ns).ok())
+        {
+            let (d, yaw) = drift(est, &pose);
+            let a = &mut self.acc;
+            a.drift_sum_m += d;
+            a.drift_n += 1;
+            a.drift_max_m = a.drift_max_m.max(d);
+            if yaw.abs() > a.drift_max_yaw_deg.abs() {
+                a.drift_max_yaw_deg = yaw;
+            }
+        }
+        let first_ns = *self.first_stamp_ns.get_or_insert(f.stamp_ns);
+        let elapsed_s = (f.stamp_ns - first_ns) as f64 * 1e-9;
         let heading = heading_rad(&pose);
         let base = (pose.translation.x, pose.translation.y);
         let (truth, wedge, seen) = (&self.truth, &self.wedge, &self.seen);
+        let supervised = self.supervised.as_ref();
+        let online = self
+            .supervised_online
+            .iter()
+            .take_while(|(t, _)| *t <= f.stamp_ns)
+            .last()
+            .map(|(_, c)| c);
+        let cell_rows = &mut self.cell_rows;
         let a = &mut self.acc;
         a.costmaps.scored += 1;
         for (i, v) in f.slip_pct.iter().enumerate() {
@@ -231,7 +355,8 @@ impl Scorer {
                 a.cells.nan_prediction += 1;
                 continue;
             }
-            let (x, y) = f.centre_of(i);
+            let (cx, cy) = f.centre_of(i);
+            let (x, y) = reg.apply(cx, cy);
             let cell = match truth.grid.cell(x, y) {
                 Ok(c) => c,
                 Err(CellMiss::OutsideGrid) => {
@@ -264,7 +389,35 @@ impl Scorer {
             a.blind_all.add_pair(blind, t);
             a.zero_all.add_pair(0.0, t);
             class.all.add_pair(pred, t);
-            if wedge.contains(base, heading, x, y) {
+            let ahead = wedge.contains(base, heading, x, y);
+            let pred_slope = f.slope_deg.get(i).copied().flatten();
+            let supervised_pct = pred_slope.and_then(|p| {
+                supervised?
+                    .slip_pct(cell.class_id, p)
+                    .map(|v| v.clamp(COSTMAP_MIN_PCT, COSTMAP_MAX_PCT))
+            });
+            let bearing = (y - base.1).atan2(x - base.0) - heading;
+            let bearing_deg = bearing.sin().atan2(bearing.cos()).to_degrees();
+            let range_m = (x - base.0).hypot(y - base.1);
+            if let Some(rows) = cell_rows.as_mut() {
+                rows.push(CellRow {
+                    stamp_ns: f.stamp_ns,
+                    x_m: x,
+                    y_m: y,
+                    ahead,
+                    range_m,
+                    bearing_deg,
+                    class_id: cell.class_id,
+                    learnt_class: f.learnt_class.get(i).copied().flatten(),
+                    true_slope_deg: slope,
+                    slope_deg: pred_slope,
+                    predicted_pct: pred,
+                    truth_pct: t,
+                    blind_pct: blind,
+                    supervised_pct,
+                });
+            }
+            if ahead {
                 a.ahead.add_pair(pred, t);
                 a.blind_ahead.add_pair(blind, t);
                 a.zero_ahead.add_pair(0.0, t);
@@ -273,17 +426,29 @@ impl Scorer {
                 if let Some(k) = f.learnt_class.get(i).copied().flatten() {
                     class.by_learnt.entry(k).or_default().add_pair(pred, t);
                 }
-                let slope_pair = f.slope_deg.get(i).copied().flatten().map(|p| {
+                let online_pct = pred_slope.and_then(|p| {
+                    online?
+                        .slip_pct(cell.class_id, p)
+                        .map(|v| v.clamp(COSTMAP_MIN_PCT, COSTMAP_MAX_PCT))
+                });
+                let slope_pair = pred_slope.map(|p| {
                     let at = curve.slip_at(p).clamp(COSTMAP_MIN_PCT, COSTMAP_MAX_PCT);
                     (p, slope, at)
                 });
+                if let Some(s) = supervised_pct {
+                    class.supervised_ahead.add_pair(s, t);
+                }
                 a.breakdown.add(&AheadCell {
-                    range_m: (x - base.0).hypot(y - base.1),
+                    range_m,
+                    bearing_deg,
+                    elapsed_s,
                     predicted_pct: pred,
                     truth_pct: t,
                     true_slope_deg: slope,
                     blind_pct: blind,
                     slope: slope_pair,
+                    supervised_pct,
+                    supervised_online_pct: online_pct,
                 });
                 if !seen.contains(seen.cell_of(x, y)) {
                     a.known_ahead_never_seen += 1;
@@ -301,7 +466,8 @@ impl Scorer {
                     .resize(band + 1, (0, UnknownSeen::default()));
             }
             a.unknown_by_range[band].0 += 1;
-            count_unknown(f, x, y, &mut a.unknown_by_range[band].1);
+            let (cx, cy) = reg.invert(x, y);
+            count_unknown(f, cx, cy, &mut a.unknown_by_range[band].1);
             if let Ok(c) = truth.grid.cell(x, y) {
                 if let Some(k) = a.classes.get_mut(&c.class_id) {
                     k.seen_ahead += 1;
@@ -332,6 +498,7 @@ impl Scorer {
                         seen_cells: k.seen_ahead,
                         coverage_pct: round3(percent(k.ahead.n(), k.seen_ahead)),
                         terrain_blind_mae_pct: round3(k.blind_ahead.mae()),
+                        supervised: Stats::from(&k.supervised_ahead),
                         by_learnt_class: k
                             .by_learnt
                             .iter()
@@ -380,6 +547,18 @@ impl Scorer {
             mae_ratio_to_terrain_blind_ahead: ratio(a.ahead.mae(), a.blind_ahead.mae())
                 .map(|r| (r * 1e4).round() / 1e4),
             ahead_breakdown: a.breakdown.finish(),
+            pose_drift: PoseDrift {
+                registration: if self.truth.robot_poses.is_some() {
+                    "robot"
+                } else {
+                    "odom"
+                },
+                mean_m: round3((a.drift_n > 0).then(|| a.drift_sum_m / a.drift_n as f64)),
+                max_m: round3((a.drift_n > 0).then_some(a.drift_max_m)),
+                max_yaw_deg: round3((a.drift_n > 0).then_some(a.drift_max_yaw_deg)),
+            },
+            supervised_samples: a.supervised_samples,
+            supervised_samples_unlabelled: a.supervised_samples_unlabelled,
             per_class,
             costmaps: a.costmaps,
             images: a.images,

@@ -111,6 +111,7 @@ fn hand_made_costmaps_give_the_expected_errors_and_coverage() {
         grid: grid(frame, 0.0, 0.0),
         curves: curves(),
         poses,
+        robot_poses: None,
     };
     // Images at 1 s (facing +x) and 3 s (facing -x).
     let mut s = Scorer::new(truth, view(), vec![3 * S, S], 0.4, Wedge::default());
@@ -238,6 +239,7 @@ fn rotated_offset_truth_grid_gives_the_slope_along_the_true_heading() {
         grid: grid(frame, gx, gy),
         curves: curves(),
         poses,
+        robot_poses: None,
     };
     let slope = (gx * heading.cos() + gy * heading.sin())
         .atan()
@@ -273,6 +275,7 @@ fn no_costmaps_and_no_cells_give_nulls() {
         grid: grid(frame, 0.0, 0.0),
         curves: curves(),
         poses,
+        robot_poses: None,
     };
     let mut s = Scorer::new(truth, view(), vec![], 0.4, Wedge::default());
     s.add_costmap(&costmap(S, &[]));
@@ -321,4 +324,114 @@ fn unknown_seen_cells_are_counted_by_what_the_grid_map_says() {
         count_unknown(&f, x, 0.1, &mut u);
     }
     assert_eq!((u.no_slope, u.no_prediction, u.masked), (1, 1, 1));
+}
+
+#[test]
+fn a_drifted_costmap_is_registered_through_the_robots_own_pose() {
+    // The robot is truly at the origin facing +x; its odometry has drifted: it believes it is
+    // at (1, 2) facing +y. Its costmap is in that believed frame.
+    let frame = GridFrame::new(2.0, 0.0, 0.0, 0.4, 40, 30).unwrap();
+    let truth_track = || PoseTrack::new(vec![(S, pose(0.0, 0.0, 0.0))], MAX_POSE_GAP_NS).unwrap();
+    let robot = PoseTrack::new(vec![(S, pose(1.0, 2.0, PI / 2.0))], MAX_POSE_GAP_NS).unwrap();
+    let truth = |robot_poses| Truth {
+        grid: grid(frame, 0.0, 0.0),
+        curves: curves(),
+        poses: truth_track(),
+        robot_poses,
+    };
+    // 2.2 m and 5.0 m ahead of the believed pose: (1.0, 4.2) and (1.0, 7.0), i.e. truly
+    // (2.2, 0) gravel (slip 10) and (5.0, 0) sand (30) on flat ground; predicted exactly.
+    let mut map = costmap(S, &[(2, 10, 10.0), (2, 17, 30.0)]);
+    map.slope_deg = vec![Some(0.0); 1600];
+    // Samples where the robot believed it drove: gravel slip = slope + 10, sand 2 slope + 30.
+    let samples: Vec<(i64, f64, f64, f64, f64)> = (0..20)
+        .flat_map(|i| {
+            let s = -5.0 + 0.5 * f64::from(i);
+            [(S, 1.0, 4.2, s, s + 10.0), (S, 1.0, 7.0, s, 2.0 * s + 30.0)]
+        })
+        .collect();
+    let mut em = slipmap_learn::SlipEm::params(2);
+    em.n_restarts = 1;
+    let mut s = Scorer::new(truth(Some(robot)), view(), vec![S], 0.4, Wedge::default());
+    s.fit_supervised(&samples, &em, (20, 20));
+    s.add_costmap(&map);
+    let r = s.finish();
+    assert_eq!(r.ahead.stats.cells, 2, "{:?}", r.cells_skipped);
+    assert!(near(r.ahead.stats.mae_pct, 0.0), "{:?}", r.ahead.stats);
+    assert_eq!(r.pose_drift.registration, "robot");
+    assert!(near3(r.pose_drift.max_m, 5f64.sqrt()));
+    assert!(near3(r.pose_drift.max_yaw_deg, -90.0));
+    assert_eq!(r.costmaps.unregistered, 0);
+    // The samples were registered too: all 40 labelled, each terrain's curve recovered.
+    assert_eq!(
+        (r.supervised_samples, r.supervised_samples_unlabelled),
+        (40, 0)
+    );
+    let sup = &r.ahead_breakdown.supervised_at_predicted_slope;
+    assert_eq!(sup.cells, 2);
+    assert!(sup.mae_pct.is_some_and(|m| m < 0.5), "{sup:?}");
+    // Online: the samples' stamps (1 s) do not follow the costmap's (1 s), so fits on the
+    // first 20 and all 40 are there; the newest, on all 40, is read.
+    let on = &r.ahead_breakdown.supervised_online_at_predicted_slope;
+    assert_eq!(on.cells, 2);
+    assert!(on.mae_pct.is_some_and(|m| m < 0.5), "{on:?}");
+
+    // Without the robot's poses the same map lands 76 deg off the heading: nothing ahead.
+    let mut s = Scorer::new(truth(None), view(), vec![S], 0.4, Wedge::default());
+    s.fit_supervised(&samples, &em, (20, 20));
+    s.add_costmap(&map);
+    let r = s.finish();
+    assert_eq!(r.pose_drift.registration, "odom");
+    assert_eq!(r.ahead.stats.cells, 0);
+    // (1.0, 7.0) is outside the truth grid (y <= 6): half the samples unlabelled.
+    assert_eq!(
+        (r.supervised_samples, r.supervised_samples_unlabelled),
+        (20, 20)
+    );
+}
+
+#[test]
+fn the_online_supervised_baseline_knows_only_the_samples_before_each_costmap() {
+    let frame = GridFrame::new(2.0, 0.0, 0.0, 0.4, 40, 30).unwrap();
+    let poses = PoseTrack::new(
+        vec![
+            (S, pose(0.0, 0.0, 0.0)),
+            (2 * S, pose(0.0, 0.0, 0.0)),
+            (5 * S, pose(0.0, 0.0, 0.0)),
+        ],
+        MAX_POSE_GAP_NS,
+    )
+    .unwrap();
+    let truth = Truth {
+        grid: grid(frame, 0.0, 0.0),
+        curves: curves(),
+        poses,
+        robot_poses: None,
+    };
+    // Gravel driven at 1 s (20 samples at (2.2, 0.2)), sand at 5 s (20 at (5.0, 0.2)).
+    let samples: Vec<(i64, f64, f64, f64, f64)> = (0..20)
+        .flat_map(|i| {
+            let s = -5.0 + 0.5 * f64::from(i);
+            [
+                (S, 2.2, 0.2, s, s + 10.0),
+                (5 * S, 5.0, 0.2, s, 2.0 * s + 30.0),
+            ]
+        })
+        .collect();
+    let mut em = slipmap_learn::SlipEm::params(2);
+    em.n_restarts = 1;
+    let mut s = Scorer::new(truth, view(), vec![S], 0.4, Wedge::default());
+    s.fit_supervised(&samples, &em, (20, 20));
+    // At 2 s: a gravel cell and a sand cell ahead, both predicted exactly.
+    let mut map = costmap(2 * S, &[(5, 0, 10.0), (12, 0, 30.0)]);
+    map.slope_deg = vec![Some(0.0); 1600];
+    s.add_costmap(&map);
+    let b = s.finish().ahead_breakdown;
+    // In hindsight both terrains have curves; at 2 s only gravel had been driven.
+    assert_eq!(b.supervised_at_predicted_slope.cells, 2);
+    assert_eq!(b.supervised_online_at_predicted_slope.cells, 1);
+    assert!(b
+        .supervised_online_at_predicted_slope
+        .mae_pct
+        .is_some_and(|m| m < 0.5));
 }

@@ -296,6 +296,9 @@ pub struct Truth {
     pub curves: TruthCurves,
     /// The true pose track.
     pub poses: PoseTrack,
+    /// The robot's own odom -> base_link (its odometry on /tf), through which every costmap is
+    /// registered to the truth (`score::register`); `None`: the frames are taken as one.
+    pub robot_poses: Option<PoseTrack>,
 }
 
 #[cfg(test)]

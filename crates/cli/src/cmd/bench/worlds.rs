@@ -180,6 +180,11 @@ pub struct WorldRow {
     pub terrain_blind_ahead_pct: Option<f64>,
     /// Constant-0 baseline MAE ahead (%).
     pub constant_0_ahead_pct: Option<f64>,
+    /// Human-supervised baseline MAE ahead (%): a curve per true terrain fit on the run's
+    /// samples, read at slipmap's slope (the cells ahead whose terrain has such a curve).
+    pub supervised_ahead_pct: Option<f64>,
+    /// The same baseline online (curves from the samples before each costmap) (%).
+    pub supervised_online_ahead_pct: Option<f64>,
     /// MAE ahead / terrain-blind MAE ahead.
     pub ratio_to_terrain_blind: Option<f64>,
     /// Coverage ahead (%).
@@ -227,6 +232,24 @@ impl WorldRow {
         self.constant_0_ahead_pct = f64_at(
             r,
             &["costmap", "baselines", "constant_0", "ahead", "mae_pct"],
+        );
+        self.supervised_ahead_pct = f64_at(
+            r,
+            &[
+                "costmap",
+                "ahead_breakdown",
+                "supervised_at_predicted_slope",
+                "mae_pct",
+            ],
+        );
+        self.supervised_online_ahead_pct = f64_at(
+            r,
+            &[
+                "costmap",
+                "ahead_breakdown",
+                "supervised_online_at_predicted_slope",
+                "mae_pct",
+            ],
         );
         self.ratio_to_terrain_blind = f64_at(r, &["costmap", "mae_ratio_to_terrain_blind_ahead"])
             .or_else(
@@ -301,6 +324,10 @@ pub struct Summary {
     pub terrain_blind_ahead_pct: Stat,
     /// Constant-0 MAE ahead (%).
     pub constant_0_ahead_pct: Stat,
+    /// Human-supervised baseline MAE ahead (%).
+    pub supervised_ahead_pct: Stat,
+    /// Its online version's MAE ahead (%).
+    pub supervised_online_ahead_pct: Stat,
     /// MAE / terrain-blind.
     pub ratio_to_terrain_blind: Stat,
     /// Coverage ahead (%).
@@ -337,6 +364,8 @@ impl Summary {
             mae_ahead_pct: stat(|r| r.mae_ahead_pct),
             terrain_blind_ahead_pct: stat(|r| r.terrain_blind_ahead_pct),
             constant_0_ahead_pct: stat(|r| r.constant_0_ahead_pct),
+            supervised_ahead_pct: stat(|r| r.supervised_ahead_pct),
+            supervised_online_ahead_pct: stat(|r| r.supervised_online_ahead_pct),
             ratio_to_terrain_blind: ratio,
             coverage_ahead_pct: stat(|r| r.coverage_ahead_pct),
             slope_rms_deg: stat(|r| r.slope_rms_deg),
@@ -361,10 +390,12 @@ impl Summary {
             self.worlds - self.failed,
             self.failed
         );
-        let lines: [(&str, &Stat); 6] = [
+        let lines: [(&str, &Stat); 8] = [
             ("MAE ahead %", &self.mae_ahead_pct),
             ("terrain-blind %", &self.terrain_blind_ahead_pct),
             ("constant 0 %", &self.constant_0_ahead_pct),
+            ("supervised %", &self.supervised_ahead_pct),
+            ("superv. online %", &self.supervised_online_ahead_pct),
             ("ratio", &self.ratio_to_terrain_blind),
             ("coverage %", &self.coverage_ahead_pct),
             ("slope RMS deg", &self.slope_rms_deg),
@@ -417,7 +448,7 @@ fn fmt_u(v: Option<u64>) -> String {
 pub fn header() -> String {
     format!(
         "{:>5} {:<5} {:>9} {:>6} {:>5} {:>5} {:>5} {:<13} {:>5} {:>4} {:>6} {:>6} {:>6} {:>6} \
-         {:>6} {:>6} {:>5} {:>5} {:>6}",
+         {:>6} {:>6} {:>6} {:>6} {:>5} {:>5} {:>6}",
         "seed",
         "enc",
         "WxH",
@@ -433,6 +464,8 @@ pub fn header() -> String {
         "MAE",
         "blind",
         "const0",
+        "superv",
+        "sup_on",
         "ratio",
         "cov%",
         "rt",
@@ -459,7 +492,7 @@ pub fn row_line(r: &WorldRow) -> String {
     }
     let _ = write!(
         s,
-        " {:<13} {:>5} {:>4} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>5} {:>5} {:>6}",
+        " {:<13} {:>5} {:>4} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>5} {:>5} {:>6}",
         r.features.as_deref().unwrap_or("n/a"),
         fmt_u(r.samples),
         fmt_u(r.models),
@@ -468,6 +501,8 @@ pub fn row_line(r: &WorldRow) -> String {
         fmt(r.mae_ahead_pct, 2),
         fmt(r.terrain_blind_ahead_pct, 2),
         fmt(r.constant_0_ahead_pct, 2),
+        fmt(r.supervised_ahead_pct, 2),
+        fmt(r.supervised_online_ahead_pct, 2),
         fmt(r.ratio_to_terrain_blind, 3),
         fmt(r.coverage_ahead_pct, 1),
         fmt(r.realtime_factor, 1),
@@ -584,7 +619,7 @@ fn replay(bag: &Path, out: &Path, params: &Params) -> Result<Value> {
     let run = run_bag(bag, &mut pipeline, Some(&mut writer), 0.0, 0.0, true)?;
     writer.finish()?;
     let costmap = if run.truth_grid.is_some() && run.truth_curves.is_some() && run.n_costmaps > 0 {
-        match crate::cmd::score::score_bags(&out_bag, bag, &params) {
+        match crate::cmd::score::score_bags(&out_bag, bag, &params, None) {
             Ok(s) => s.to_json(),
             Err(e) => {
                 tracing::warn!("costmap score not computed: {e:#}");
@@ -879,6 +914,10 @@ mod tests {
                     "constant_0": {"ahead": {"mae_pct": 20.0}},
                 },
                 "mae_ratio_to_terrain_blind_ahead": null,
+                "ahead_breakdown": {
+                    "supervised_at_predicted_slope": {"mae_pct": 3.25},
+                    "supervised_online_at_predicted_slope": {"mae_pct": 4.75},
+                },
             },
         });
         let mut r = WorldRow::default();
@@ -888,12 +927,14 @@ mod tests {
         assert_eq!(r.mae_ahead_pct, Some(5.0));
         assert_eq!(r.terrain_blind_ahead_pct, Some(10.0));
         assert_eq!(r.constant_0_ahead_pct, Some(20.0));
+        assert_eq!(r.supervised_ahead_pct, Some(3.25));
+        assert_eq!(r.supervised_online_ahead_pct, Some(4.75));
         assert_eq!(r.ratio_to_terrain_blind, Some(0.5)); // computed when the report has none
         assert_eq!(r.coverage_ahead_pct, Some(72.0));
         assert_eq!(r.slope_bias_deg, Some(-0.1));
         let line = row_line(&r);
         assert!(
-            line.contains("ground_colour") && line.contains("0.500"),
+            line.contains("ground_colour") && line.contains("0.500") && line.contains("3.25"),
             "{line}"
         );
         let mut empty = WorldRow::default();
