@@ -145,12 +145,7 @@ pub(super) fn m_step(
 /// the pooled slopes (`tau` times the mean pooled Gram), with the constant (the last
 /// coefficient) projected out so each class keeps its own level. `None` when `tau` is 0 or the
 /// pooled fit is degenerate.
-fn pooled_prior(
-    st: &Stats,
-    p: usize,
-    tau: f64,
-    ridge: f64,
-) -> Option<([f64; 64], [f64; 8])> {
+fn pooled_prior(st: &Stats, p: usize, tau: f64, ridge: f64) -> Option<([f64; 64], [f64; 8])> {
     if tau <= 0.0 {
         return None;
     }

@@ -13,14 +13,7 @@ use crate::params::{ClassCount, ClassSelection, Scenario, SlipEmParams};
 use rayon::prelude::*;
 
 /// Number of free parameters (for BIC) with `m` appearance components per class.
-fn n_free_params(
-    k: usize,
-    m: usize,
-    d: usize,
-    p: usize,
-    slip: bool,
-    outlier: bool,
-) -> usize {
+fn n_free_params(k: usize, m: usize, d: usize, p: usize, slip: bool, outlier: bool) -> usize {
     let c = k * m;
     (c - 1)
         + c * d
@@ -275,11 +268,7 @@ pub(super) fn sub_components(p: &SlipEmParams, n: usize, k: usize) -> usize {
 
 /// Joint-posterior class of every sample under the warm-start model (one more start of the
 /// sub-mixture search), or `None` without one.
-fn warm_labels(
-    p: &SlipEmParams,
-    ds: &SlipDataset,
-    k: usize,
-) -> Result<Option<Vec<usize>>> {
+fn warm_labels(p: &SlipEmParams, ds: &SlipDataset, k: usize) -> Result<Option<Vec<usize>>> {
     let Some(model) = &p.warm_start else {
         return Ok(None);
     };
