@@ -166,20 +166,13 @@ pub fn rectify_cell(
     lattice: &Lattice,
 ) -> Option<RectifiedCell> {
     let (footprint, params) = (&lattice.footprint, &lattice.params);
+    let CellRange { range_m, ahead_m } =
+        cell_range(grid, cell, plane, odom_from_level_base, params)?;
     let c = grid.centre(cell);
     let g = plane.gradient();
     let z_at = |x: f64, y: f64| {
         plane.centroid.z + g.x * (x - plane.centroid.x) + g.y * (y - plane.centroid.y)
     };
-    if !z_at(c.x, c.y).is_finite() {
-        return None;
-    }
-    let centre = Point3::new(c.x, c.y, z_at(c.x, c.y));
-    let in_base = odom_from_level_base.inverse_transform_point(&centre);
-    let range_m = in_base.x.hypot(in_base.y);
-    if !(range_m >= params.min_range_m && range_m <= params.max_range_m) {
-        return None;
-    }
     let odom_from_optical = odom_from_level_base * base_from_optical;
     let cam = odom_from_optical.translation.vector;
     // Viewing direction on the odom plane: from the camera to the cell centre.
@@ -191,6 +184,19 @@ pub fn rectify_cell(
     let fwd = view.coords / norm;
     let left = nalgebra::Vector2::new(-fwd.y, fwd.x);
     let optical_from_odom = odom_from_optical.inverse();
+    let (w, h) = (f64::from(camera.width_px), f64::from(camera.height_px));
+    // The samples pair up symmetrically about the centre, and the points of the plane that
+    // project into the image form a convex set (half-planes of the plane): when the centre is
+    // outside it, at most half of the samples are inside, too few for `min_inside_frac` > 0.5.
+    if params.min_inside_frac > 0.5 {
+        let centre = Point3::new(c.x, c.y, z_at(c.x, c.y));
+        let in_view = camera
+            .project(&optical_from_odom.transform_point(&centre))
+            .is_some_and(|p| p.x >= 0.0 && p.x <= w && p.y >= 0.0 && p.y <= h);
+        if !in_view {
+            return None;
+        }
+    }
     let n = params.n_side;
     let s = grid.cell_m() / n as f64;
     // Footprint in lattice steps along each axis (at least one step).
@@ -219,7 +225,6 @@ pub fn rectify_cell(
         };
         Some((hi - lo) / span)
     };
-    let (w, h) = (f64::from(camera.width_px), f64::from(camera.height_px));
     let mut boxes = Vec::with_capacity(n * n);
     for row in 0..n {
         for col in 0..n {
@@ -241,9 +246,42 @@ pub fn rectify_cell(
         n_side: n,
         boxes,
         range_m,
-        ahead_m: in_base.x,
+        ahead_m,
     };
     (r.inside_frac() >= params.min_inside_frac).then_some(r)
+}
+
+/// Where a cell's centre (on its fitted plane) lies from base_link.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellRange {
+    /// Horizontal distance (m) from base_link to the cell centre.
+    pub range_m: f64,
+    /// Distance (m) of the cell centre ahead of base_link (along its x axis).
+    pub ahead_m: f64,
+}
+
+/// The range and distance ahead that [`rectify_cell`] would give `cell`, without building its
+/// lattice: `None` when the centre is not finite or outside `[min_range_m, max_range_m]`. Lets a
+/// caller skip the lattice of a cell it would not use.
+pub fn cell_range(
+    grid: &CellGrid,
+    cell: CellIdx,
+    plane: &PlaneFit,
+    odom_from_level_base: &Isometry3<f64>,
+    params: &RectifyParams,
+) -> Option<CellRange> {
+    let c = grid.centre(cell);
+    let g = plane.gradient();
+    let z = plane.centroid.z + g.x * (c.x - plane.centroid.x) + g.y * (c.y - plane.centroid.y);
+    if !z.is_finite() {
+        return None;
+    }
+    let in_base = odom_from_level_base.inverse_transform_point(&Point3::new(c.x, c.y, z));
+    let range_m = in_base.x.hypot(in_base.y);
+    (range_m >= params.min_range_m && range_m <= params.max_range_m).then_some(CellRange {
+        range_m,
+        ahead_m: in_base.x,
+    })
 }
 
 #[cfg(test)]
@@ -320,6 +358,49 @@ mod tests {
         // columns run from the camera's left to its right
         let u = |r: &RectifiedCell, col: usize| r.boxes[(n / 2) * n + col].unwrap()[0];
         assert!(u(&near, n - 1) > u(&near, 0));
+    }
+
+    #[test]
+    fn the_centre_out_of_view_shortcut_refuses_only_cells_the_lattice_refuses() {
+        // min_inside_frac 0.5 builds every lattice; filtering those at 0.9 must give exactly the
+        // cells (and boxes) the shortcut keeps, on a tilted plane under a rotated, offset pose
+        let (cam, bfo) = rig();
+        let grid = CellGrid::new(0.4).unwrap();
+        let fp = reference_footprint(&cam, &bfo, 6.0).unwrap();
+        let strict = Lattice {
+            params: RectifyParams::default(),
+            footprint: fp,
+        };
+        let loose = Lattice {
+            params: RectifyParams {
+                min_inside_frac: 0.5,
+                ..strict.params
+            },
+            footprint: fp,
+        };
+        let plane = PlaneFit {
+            normal: Vector3::new(0.12, -0.05, 1.0).normalize(),
+            ..flat()
+        };
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.3, -0.2, 0.1),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, 0.4),
+        );
+        let (mut kept, mut edge) = (0, 0);
+        for ix in -20..=20 {
+            for iy in -20..=20 {
+                let c = CellIdx::new(ix, iy);
+                let a = rectify_cell(&grid, c, &plane, &pose, &bfo, &cam, &strict);
+                let b = rectify_cell(&grid, c, &plane, &pose, &bfo, &cam, &loose);
+                if b.is_some() && a.is_none() {
+                    edge += 1; // partly in view: refused at 0.9
+                }
+                let b = b.filter(|r| r.inside_frac() >= strict.params.min_inside_frac);
+                assert_eq!(a, b, "cell {ix},{iy}");
+                kept += usize::from(a.is_some());
+            }
+        }
+        assert!(kept > 50 && edge > 10, "kept {kept}, at the edge {edge}");
     }
 
     #[test]

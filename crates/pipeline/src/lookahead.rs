@@ -11,7 +11,7 @@
 
 use slipmap_geometry::grid::CellGrid;
 use slipmap_geometry::rectify::{
-    rectify_cell, reference_footprint, Lattice, RectifiedCell, RectifyParams,
+    cell_range, rectify_cell, reference_footprint, CellRange, Lattice, RectifiedCell, RectifyParams,
 };
 use slipmap_geometry::slope::PlaneFit;
 use slipmap_geometry::CellIdx;
@@ -99,6 +99,18 @@ impl<'a> ViewFrame<'a> {
             &self.pose.base_from_optical,
             &self.pose.camera,
             &self.lattice,
+        )
+    }
+
+    /// Where `cell` on `plane` lies from base_link in this frame (as [`Self::rectify`] would give
+    /// it), without building the lattice.
+    pub fn range(&self, grid: &CellGrid, cell: CellIdx, plane: &PlaneFit) -> Option<CellRange> {
+        cell_range(
+            grid,
+            cell,
+            plane,
+            &self.pose.odom_from_level_base,
+            &self.lattice.params,
         )
     }
 

@@ -288,13 +288,17 @@ impl Appearance {
                 if !for_view && !maybe_train {
                     continue;
                 }
-                let Some(r) = frame.rectify(&grid, c, &plane) else {
+                // the training test needs only the centre: the lattice is built for cells in use
+                let Some(at) = frame.range(&grid, c, &plane) else {
                     continue;
                 };
-                let for_train = in_band(r.ahead_m) && info.patch.would_keep(r.ahead_m);
+                let for_train = in_band(at.ahead_m) && info.patch.would_keep(at.ahead_m);
                 if !(for_view || for_train) {
                     continue;
                 }
+                let Some(r) = frame.rectify(&grid, c, &plane) else {
+                    continue;
+                };
                 let features = match frame.features(&r, &featurizer) {
                     Ok(f) => f,
                     Err(_) => {

@@ -23,8 +23,11 @@ const LOG_FLOOR: f64 = 1e-3;
 pub struct IntegralImage {
     width_px: usize,
     height_px: usize,
-    /// Channels: luma, then R, G, B when colour; each `(w + 1) * (h + 1)`, row-major.
-    tables: Vec<Vec<u32>>,
+    /// Channels per table entry: 1 (luma) or 4 (luma, R, G, B).
+    n_ch: usize,
+    /// `(w + 1) * (h + 1)` entries, row-major, the channels of an entry side by side (a box's
+    /// four corners then read every channel from the same cache lines).
+    tables: Vec<u32>,
 }
 
 /// A channel of an [`IntegralImage`].
@@ -40,6 +43,36 @@ pub enum Channel {
     Blue,
 }
 
+impl Channel {
+    /// Position of the channel in a table entry.
+    fn index(self) -> usize {
+        match self {
+            Channel::Luma => 0,
+            Channel::Red => 1,
+            Channel::Green => 2,
+            Channel::Blue => 3,
+        }
+    }
+}
+
+/// A fractional image position (px) resolved to its table cell and bilinear weights.
+#[derive(Debug, Clone, Copy)]
+struct Corner {
+    /// Entry index of the cell's top-left table point.
+    entry: usize,
+    fx: f64,
+    fy: f64,
+}
+
+/// Mean luma and, for colour images, mean (R, G, B) of one box (8-bit units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoxMeans {
+    /// Mean brightness.
+    pub luma: f64,
+    /// Mean red, green and blue (`None` for grey images).
+    pub rgb: Option<[f64; 3]>,
+}
+
 impl IntegralImage {
     /// Builds the tables of a whole image (grey: luma only; RGB: luma, R, G, B).
     pub fn new(image: PatchRef<'_>) -> Result<Self> {
@@ -50,38 +83,48 @@ impl IntegralImage {
             PatchRef::Gray(_) => 1,
             PatchRef::Rgb(_) => 4,
         };
-        let mut tables = vec![vec![0u32; (w + 1) * (h + 1)]; n_ch];
-        let mut row = vec![0u32; n_ch];
+        let stride = (w + 1) * n_ch;
+        let mut tables = vec![0u32; stride * (h + 1)];
         for y in 0..h {
-            row.iter_mut().for_each(|r| *r = 0);
-            for x in 0..w {
-                match image {
-                    PatchRef::Gray(g) => row[0] += u32::from(g.get_pixel(x as u32, y as u32)[0]),
-                    PatchRef::Rgb(c) => {
-                        let p = c.get_pixel(x as u32, y as u32);
+            let mut row = [0u32; 4];
+            let (above, here) = tables.split_at_mut((y + 1) * stride);
+            let above = &above[y * stride..];
+            match image {
+                PatchRef::Gray(g) => {
+                    for (x, v) in g.as_raw()[y * w..(y + 1) * w].iter().enumerate() {
+                        row[0] += u32::from(*v);
+                        here[x + 1] = above[x + 1] + row[0];
+                    }
+                }
+                PatchRef::Rgb(c) => {
+                    for (x, p) in c.as_raw()[y * w * 3..(y + 1) * w * 3]
+                        .chunks_exact(3)
+                        .enumerate()
+                    {
                         let (r, g, b) = (u32::from(p[0]), u32::from(p[1]), u32::from(p[2]));
                         row[0] += (299 * r + 587 * g + 114 * b + 500) / 1000;
                         row[1] += r;
                         row[2] += g;
                         row[3] += b;
+                        let i = (x + 1) * 4;
+                        for k in 0..4 {
+                            here[i + k] = above[i + k] + row[k];
+                        }
                     }
-                }
-                let i = (y + 1) * (w + 1) + x + 1;
-                for (t, r) in tables.iter_mut().zip(&row) {
-                    t[i] = t[i - (w + 1)] + r;
                 }
             }
         }
         Ok(Self {
             width_px: w,
             height_px: h,
+            n_ch,
             tables,
         })
     }
 
     /// True when the tables hold colour channels.
     pub fn has_colour(&self) -> bool {
-        self.tables.len() == 4
+        self.n_ch == 4
     }
 
     /// Image width and height (px).
@@ -89,32 +132,37 @@ impl IntegralImage {
         (self.width_px, self.height_px)
     }
 
-    /// Summed value over `[0, x] x [0, y]` (px, fractional): bilinear in the table, which is the
-    /// exact integral of the pixel-wise constant image.
-    fn integral(&self, t: &[u32], x: f64, y: f64) -> f64 {
+    /// The table cell and bilinear weights of `(x, y)` (px, fractional, clamped to the image).
+    fn corner(&self, x: f64, y: f64) -> Corner {
         let x = x.clamp(0.0, self.width_px as f64);
         let y = y.clamp(0.0, self.height_px as f64);
+        // non-negative after the clamp, so truncation is the floor
         let (x0, y0) = (
-            (x.floor() as usize).min(self.width_px.saturating_sub(1)),
-            (y.floor() as usize).min(self.height_px.saturating_sub(1)),
+            (x as usize).min(self.width_px.saturating_sub(1)),
+            (y as usize).min(self.height_px.saturating_sub(1)),
         );
-        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
-        let s = self.width_px + 1;
-        let at = |xi: usize, yi: usize| f64::from(t[yi * s + xi]);
-        let top = at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx;
-        let bot = at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx;
-        top * (1.0 - fy) + bot * fy
+        Corner {
+            entry: y0 * (self.width_px + 1) + x0,
+            fx: x - x0 as f64,
+            fy: y - y0 as f64,
+        }
     }
 
-    /// Mean of a channel (8-bit units) over the box `[u0, v0, u1, v1]` (px, fractional, clipped
-    /// to the image); `None` for an empty box or a colour channel of a grey image.
-    pub fn box_mean(&self, channel: Channel, b: [f32; 4]) -> Option<f64> {
-        let t = self.tables.get(match channel {
-            Channel::Luma => 0,
-            Channel::Red => 1,
-            Channel::Green => 2,
-            Channel::Blue => 3,
-        })?;
+    /// Summed value of channel `ch` over `[0, x] x [0, y]` at a corner: bilinear in the table,
+    /// which is the exact integral of the pixel-wise constant image.
+    fn integral(&self, c: Corner, ch: usize) -> f64 {
+        let n = self.n_ch;
+        let s = (self.width_px + 1) * n;
+        let i = c.entry * n + ch;
+        let at = |k: usize| f64::from(self.tables[k]);
+        let top = at(i) * (1.0 - c.fx) + at(i + n) * c.fx;
+        let bot = at(i + s) * (1.0 - c.fx) + at(i + s + n) * c.fx;
+        top * (1.0 - c.fy) + bot * c.fy
+    }
+
+    /// The four corners of the box `[u0, v0, u1, v1]` (clipped to the image) and its area (px^2);
+    /// `None` for an empty box.
+    fn box_corners(&self, b: [f32; 4]) -> Option<([Corner; 4], f64)> {
         let (w, h) = (self.width_px as f64, self.height_px as f64);
         let (u0, v0) = (f64::from(b[0]).clamp(0.0, w), f64::from(b[1]).clamp(0.0, h));
         let (u1, v1) = (f64::from(b[2]).clamp(0.0, w), f64::from(b[3]).clamp(0.0, h));
@@ -122,9 +170,45 @@ impl IntegralImage {
         if area.is_nan() || area <= 1e-9 {
             return None;
         }
-        let s = self.integral(t, u1, v1) - self.integral(t, u0, v1) - self.integral(t, u1, v0)
-            + self.integral(t, u0, v0);
-        Some(s / area)
+        Some((
+            [
+                self.corner(u1, v1),
+                self.corner(u0, v1),
+                self.corner(u1, v0),
+                self.corner(u0, v0),
+            ],
+            area,
+        ))
+    }
+
+    /// Mean of channel `ch` over a box from its corners.
+    fn mean_at(&self, c: &[Corner; 4], area: f64, ch: usize) -> f64 {
+        let s = self.integral(c[0], ch) - self.integral(c[1], ch) - self.integral(c[2], ch)
+            + self.integral(c[3], ch);
+        s / area
+    }
+
+    /// Mean of a channel (8-bit units) over the box `[u0, v0, u1, v1]` (px, fractional, clipped
+    /// to the image); `None` for an empty box or a colour channel of a grey image.
+    pub fn box_mean(&self, channel: Channel, b: [f32; 4]) -> Option<f64> {
+        let ch = channel.index();
+        if ch >= self.n_ch {
+            return None;
+        }
+        let (c, area) = self.box_corners(b)?;
+        Some(self.mean_at(&c, area, ch))
+    }
+
+    /// Means of every channel (8-bit units) over the box `[u0, v0, u1, v1]` (px, fractional,
+    /// clipped to the image), the box's corners resolved once; `None` for an empty box.
+    pub fn box_means(&self, b: [f32; 4]) -> Option<BoxMeans> {
+        let (c, area) = self.box_corners(b)?;
+        Some(BoxMeans {
+            luma: self.mean_at(&c, area, 0),
+            rgb: self
+                .has_colour()
+                .then(|| [1, 2, 3].map(|ch| self.mean_at(&c, area, ch))),
+        })
     }
 }
 
@@ -156,17 +240,14 @@ impl GroundPatch {
         let mut rgb = [0.0f64; 3];
         let mut n = 0usize;
         for b in boxes {
-            let g = b.and_then(|b| image.box_mean(Channel::Luma, b));
-            if let (Some(b), true) = (b, g.is_some() && image.has_colour()) {
-                for (k, ch) in [Channel::Red, Channel::Green, Channel::Blue]
-                    .into_iter()
-                    .enumerate()
-                {
-                    rgb[k] += image.box_mean(ch, *b).unwrap_or(0.0);
+            let m = b.and_then(|b| image.box_means(b));
+            if let Some(c) = m.and_then(|m| m.rgb) {
+                for (acc, v) in rgb.iter_mut().zip(c) {
+                    *acc += v;
                 }
                 n += 1;
             }
-            grey.push(g.map(|v| (v / 255.0) as f32));
+            grey.push(m.map(|m| (m.luma / 255.0) as f32));
         }
         let rgb_mean = (image.has_colour() && n > 0).then(|| rgb.map(|v| v / (255.0 * n as f64)));
         Ok(Self {
@@ -320,6 +401,63 @@ mod tests {
         assert!((m - 100.0).abs() < 1e-9, "{m}");
         assert!(ii.box_mean(Channel::Red, [0.0, 0.0, 1.0, 1.0]).is_none());
         assert!(ii.box_mean(Channel::Luma, [1.0, 1.0, 1.0, 2.0]).is_none());
+    }
+
+    #[test]
+    fn box_means_match_single_channels_and_a_pixel_sum() {
+        // a colour image with no structure to hide an indexing slip (odd size, every pixel differs)
+        let img = RgbImage::from_fn(13, 7, |x, y| {
+            let v = x * 31 + y * 17;
+            Rgb([
+                (v % 251) as u8,
+                ((v * 7) % 253) as u8,
+                ((v * 13) % 255) as u8,
+            ])
+        });
+        let ii = IntegralImage::new((&img).into()).unwrap();
+        for b in [
+            [0.0, 0.0, 13.0, 7.0],
+            [2.0, 1.0, 5.0, 6.0],
+            [1.25, 0.5, 11.75, 3.5],
+        ] {
+            let m = ii.box_means(b).unwrap();
+            let rgb = m.rgb.unwrap();
+            assert_eq!(Some(m.luma), ii.box_mean(Channel::Luma, b));
+            for (k, ch) in [Channel::Red, Channel::Green, Channel::Blue]
+                .into_iter()
+                .enumerate()
+            {
+                assert_eq!(Some(rgb[k]), ii.box_mean(ch, b));
+            }
+            if b.iter().all(|v| v.fract() == 0.0) {
+                // whole-pixel boxes: the plain mean of the pixels, per channel and for luma
+                let (mut sum, mut n) = ([0.0f64; 4], 0.0);
+                for y in b[1] as u32..b[3] as u32 {
+                    for x in b[0] as u32..b[2] as u32 {
+                        let p = img.get_pixel(x, y).0.map(f64::from);
+                        let luma =
+                            ((299.0 * p[0] + 587.0 * p[1] + 114.0 * p[2] + 500.0) / 1000.0).floor();
+                        for (s, v) in sum.iter_mut().zip([luma, p[0], p[1], p[2]]) {
+                            *s += v;
+                        }
+                        n += 1.0;
+                    }
+                }
+                let got = [m.luma, rgb[0], rgb[1], rgb[2]];
+                for (g, s) in got.iter().zip(sum) {
+                    assert!((g - s / n).abs() < 1e-9, "{b:?}: {got:?} vs {sum:?} / {n}");
+                }
+            }
+        }
+        let grey = GrayImage::from_fn(5, 3, |x, y| Luma([(x * 40 + y * 9) as u8]));
+        let gi = IntegralImage::new((&grey).into()).unwrap();
+        let m = gi.box_means([0.0, 0.0, 5.0, 3.0]).unwrap();
+        let mean = grey.pixels().map(|p| f64::from(p[0])).sum::<f64>() / 15.0;
+        assert!(
+            m.rgb.is_none() && (m.luma - mean).abs() < 1e-9,
+            "{m:?} vs {mean}"
+        );
+        assert!(gi.box_means([1.0, 1.0, 1.0, 2.0]).is_none());
     }
 
     #[test]
