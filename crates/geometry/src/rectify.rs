@@ -170,9 +170,7 @@ pub fn rectify_cell(
         cell_range(grid, cell, plane, odom_from_level_base, params)?;
     let c = grid.centre(cell);
     let g = plane.gradient();
-    let z_at = |x: f64, y: f64| {
-        plane.centroid.z + g.x * (x - plane.centroid.x) + g.y * (y - plane.centroid.y)
-    };
+    let z_at = |x: f64, y: f64| plane_z_m(plane, &g, x, y);
     let odom_from_optical = odom_from_level_base * base_from_optical;
     let cam = odom_from_optical.translation.vector;
     // Viewing direction on the odom plane: from the camera to the cell centre.
@@ -271,8 +269,7 @@ pub fn cell_range(
     params: &RectifyParams,
 ) -> Option<CellRange> {
     let c = grid.centre(cell);
-    let g = plane.gradient();
-    let z = plane.centroid.z + g.x * (c.x - plane.centroid.x) + g.y * (c.y - plane.centroid.y);
+    let z = plane_z_m(plane, &plane.gradient(), c.x, c.y);
     if !z.is_finite() {
         return None;
     }
@@ -282,6 +279,12 @@ pub fn cell_range(
         range_m,
         ahead_m: in_base.x,
     })
+}
+
+/// Height (m, levelled odom) of `plane` at `(x, y)`, given its gradient `g`
+/// ([`PlaneFit::gradient`], computed once by the caller for a whole lattice).
+fn plane_z_m(plane: &PlaneFit, g: &nalgebra::Vector2<f64>, x: f64, y: f64) -> f64 {
+    plane.centroid.z + g.x * (x - plane.centroid.x) + g.y * (y - plane.centroid.y)
 }
 
 #[cfg(test)]
