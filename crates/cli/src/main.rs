@@ -2,9 +2,11 @@
 //! predict, inspect bags, benchmark, run the ROS 2 node).
 
 mod cmd;
+mod featurize;
 mod plots;
 mod score;
-mod table;
+
+use slipmap::table;
 
 use clap::{Parser, Subcommand};
 

@@ -15,7 +15,8 @@ use slipmap_learn::{
 };
 
 use crate::cmd::train::FitArgs;
-use crate::table::{featurize, FeatureKind, SampleRow, SampleTable, Split};
+use crate::featurize::{featurize, FeatureKind};
+use crate::table::{SampleRow, SampleTable, Split};
 
 /// Command-line arguments of `slipmap eval`.
 #[derive(Debug, clap::Args)]

@@ -8,7 +8,8 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use slipmap_learn::SlipModel;
 
-use crate::table::{featurize_with_spec, SampleRow, SampleTable};
+use crate::featurize::featurize_with_spec;
+use crate::table::{SampleRow, SampleTable};
 
 /// Command-line arguments of `slipmap predict`.
 #[derive(Debug, clap::Args)]

@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use anyhow::{anyhow, bail, Context, Result};
 use slipmap_learn::{ClassCount, ClassSelection, Scenario, SlipEm};
 
-use crate::table::{featurize, FeatureKind, SampleRow, SampleTable, Split};
+use crate::featurize::{featurize, FeatureKind};
+use crate::table::{SampleRow, SampleTable, Split};
 
 /// Command-line arguments of `slipmap train`.
 #[derive(Debug, clap::Args)]
