@@ -2,13 +2,13 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
-use std::io::{Read, Seek};
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
-use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+use mcap::records::Record;
 
 use crate::error::Result;
-use crate::reader::BagReader;
+use crate::reader::{parse_record, BagReader};
 
 /// Statistics of one topic.
 #[derive(Debug, Clone, PartialEq)]
@@ -63,40 +63,51 @@ impl BagInfo {
     }
 }
 
+/// MCAP magic bytes at both ends of a file.
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+/// Footer record (opcode, length, summary start, summary offset start, summary CRC) plus magic.
+const FOOTER_AND_MAGIC: u64 = 1 + 8 + 20 + 8;
+
+/// The chunk compressions named by a file's summary (its chunk indexes); `None` when the file
+/// has no readable summary. The summary section is read and its records walked here, each
+/// record's length and fields checked before the mcap crate parses it (crate `check`).
 fn chunk_compressions(path: &Path) -> Option<BTreeSet<String>> {
     let mut file = File::open(path).ok()?;
     let len = file.metadata().ok()?.len();
-    let mut reader = SummaryReader::new_with_options(
-        SummaryReaderOptions::default()
-            .with_file_size(len)
-            .with_record_length_limit(256 << 20),
-    );
-    while let Some(event) = reader.next_event() {
-        match event.ok()? {
-            SummaryReadEvent::ReadRequest(n) => {
-                let k = file.read(reader.insert(n)).ok()?;
-                reader.notify_read(k);
-            }
-            SummaryReadEvent::SeekRequest(to) => {
-                let pos = file.seek(to).ok()?;
-                reader.notify_seeked(pos);
-            }
+    let footer_at = len.checked_sub(FOOTER_AND_MAGIC)?;
+    let mut footer = [0u8; FOOTER_AND_MAGIC as usize];
+    file.seek(SeekFrom::Start(footer_at)).ok()?;
+    file.read_exact(&mut footer).ok()?;
+    if footer[0] != mcap::records::op::FOOTER || &footer[29..] != MAGIC {
+        return None;
+    }
+    let summary_start = u64::from_le_bytes(footer[9..17].try_into().ok()?);
+    if summary_start == 0 || summary_start >= footer_at {
+        return None;
+    }
+    let mut summary = vec![0u8; usize::try_from(footer_at - summary_start).ok()?];
+    file.seek(SeekFrom::Start(summary_start)).ok()?;
+    file.read_exact(&mut summary).ok()?;
+    let mut out = BTreeSet::new();
+    let mut rest = &summary[..];
+    while !rest.is_empty() {
+        let opcode = *rest.first()?;
+        let body_len =
+            usize::try_from(u64::from_le_bytes(rest.get(1..9)?.try_into().ok()?)).ok()?;
+        let body = rest.get(9..9usize.checked_add(body_len)?)?;
+        rest = &rest[9 + body_len..];
+        if opcode != mcap::records::op::CHUNK_INDEX {
+            continue;
+        }
+        if let Ok(Record::ChunkIndex(c)) = parse_record(opcode, body, path, 0) {
+            out.insert(if c.compression.is_empty() {
+                "none".to_string()
+            } else {
+                c.compression.clone()
+            });
         }
     }
-    let summary = reader.finish()?;
-    Some(
-        summary
-            .chunk_indexes
-            .iter()
-            .map(|c| {
-                if c.compression.is_empty() {
-                    "none".to_string()
-                } else {
-                    c.compression.clone()
-                }
-            })
-            .collect(),
-    )
+    Some(out)
 }
 
 impl BagReader {

@@ -21,6 +21,7 @@
 //! # Ok::<(), slipmap_bag::BagError>(())
 //! ```
 
+mod check;
 mod error;
 mod info;
 mod metadata;

@@ -223,13 +223,9 @@ impl Catalog {
         data: &[u8],
         path: &Path,
     ) -> Option<Result<RawMessage>> {
-        match mcap::parse_record(opcode, data) {
+        match parse_record(opcode, data, path, self.messages_read) {
             Ok(record) => self.take(record, path),
-            Err(source) => Some(Err(BagError::Mcap {
-                path: path.to_path_buf(),
-                messages_read: self.messages_read,
-                source,
-            })),
+            Err(e) => Some(Err(e)),
         }
     }
 
@@ -431,6 +427,30 @@ impl FileStream {
     }
 }
 
+/// Parses one record with the mcap crate after checking the length claims of its fields
+/// (crate `check`): a claim past the record's end is [`BagError::TooLong`], never an allocation.
+pub(crate) fn parse_record<'a>(
+    opcode: u8,
+    data: &'a [u8],
+    path: &Path,
+    messages_read: u64,
+) -> Result<Record<'a>> {
+    if let Some(o) = crate::check::overlong_field(opcode, data) {
+        return Err(BagError::TooLong {
+            path: path.to_path_buf(),
+            messages_read,
+            what: o.what,
+            claimed: o.claimed,
+            available: o.available,
+        });
+    }
+    mcap::parse_record(opcode, data).map_err(|source| BagError::Mcap {
+        path: path.to_path_buf(),
+        messages_read,
+        source,
+    })
+}
+
 /// A reader of one chunk record (`body`: the record without opcode and length), its CRC
 /// checked before any record is yielded; a chunk claiming more than it can hold (see
 /// [`chunk_capacity`]) is an error before anything is decompressed.
@@ -440,14 +460,14 @@ fn open_chunk(body: &[u8], path: &Path, messages_read: u64) -> Result<LinearRead
         messages_read,
         source,
     };
-    let (claimed, capacity) = match mcap::parse_record(mcap::records::op::CHUNK, body) {
-        Ok(Record::Chunk { header, data }) => (
-            header.uncompressed_size,
-            chunk_capacity(&header.compression, data.len()),
-        ),
-        Ok(_) => return Err(mcap_err(mcap::McapError::UnexpectedEoc)),
-        Err(e) => return Err(mcap_err(e)),
-    };
+    let (claimed, capacity) =
+        match parse_record(mcap::records::op::CHUNK, body, path, messages_read)? {
+            Record::Chunk { header, data } => (
+                header.uncompressed_size,
+                chunk_capacity(&header.compression, data.len()),
+            ),
+            _ => return Err(mcap_err(mcap::McapError::UnexpectedEoc)),
+        };
     if claimed > capacity {
         return Err(BagError::TooLong {
             path: path.to_path_buf(),

@@ -128,6 +128,54 @@ fn cases(dir: &Path) {
         let inner = record(0x03, claim, &[0; 16]);
         let c = chunk("", inner.len() as u64, &inner);
         check("record-in-chunk", &with(&c), 0, false);
+        // Records of the right length whose string or map fields claim `claim` bytes (the mcap
+        // parser reserved a field's claimed length before reading it: found by fuzz/ `bag`).
+        let claim32 = u32::try_from(claim).unwrap().to_le_bytes();
+        let mut topic = vec![1, 0, 1, 0];
+        topic.extend(claim32);
+        topic.extend(b"/imu");
+        check(
+            "channel-topic",
+            &with(&record(0x04, topic.len() as u64, &topic)),
+            0,
+            true,
+        );
+        let mut meta = string("rosbag2");
+        meta.extend(8u32.to_le_bytes());
+        meta.extend(claim32);
+        meta.extend(b"keys");
+        check(
+            "metadata-map-key",
+            &with(&record(0x0c, meta.len() as u64, &meta)),
+            0,
+            true,
+        );
+        let mut schema = vec![1, 0];
+        schema.extend(claim32);
+        schema.extend(b"sensor_msgs/msg/Imu");
+        let inner = record(0x03, schema.len() as u64, &schema);
+        let c = chunk("", inner.len() as u64, &inner);
+        check("schema-name-in-chunk", &with(&c), 0, true);
+        // The summary (read by `info`): a chunk index whose compression string is overlong.
+        let mut index = vec![0u8; 32];
+        index.extend(0u32.to_le_bytes()); // no message index offsets
+        index.extend(0u64.to_le_bytes()); // message index length
+        index.extend(claim32);
+        index.extend(b"zstd");
+        let summary = record(0x08, index.len() as u64, &index);
+        let summary_start = start.len() as u64 + 1 + 8 + 4; // after a data end record
+        let mut file = with(&record(0x0f, 4, &[0; 4]));
+        file.extend(&summary);
+        let mut footer = summary_start.to_le_bytes().to_vec();
+        footer.extend(0u64.to_le_bytes());
+        footer.extend(0u32.to_le_bytes());
+        file.extend(record(0x02, 20, &footer));
+        file.extend(MAGIC);
+        let path = dir.join(format!("summary-chunk-index-{claim}.mcap"));
+        write(&path, &file, 0);
+        let info = BagReader::open(&path).unwrap().info().unwrap();
+        assert_eq!(info.message_count, 0);
+        assert!(info.compression.is_empty(), "{:?}", info.compression);
     }
 }
 
