@@ -17,7 +17,7 @@
 //! This writes MCAP with the `mcap` crate directly (a local adapter) because the log needs a
 //! flush per message and a reader that tolerates truncation.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -84,7 +84,10 @@ pub fn read_sample_file(path: &Path) -> Result<(Vec<SlipSample>, bool)> {
     }
     let stream = match mcap::MessageStream::new(&bytes) {
         Ok(s) => s,
-        Err(e) => return Err(log_err(path, e)),
+        Err(e) => {
+            tracing::warn!(path = %path.display(), "skipping a sample log segment that does not start as MCAP: {e}");
+            return Ok((out, false));
+        }
     };
     let mut complete = true;
     for msg in stream {
@@ -138,9 +141,20 @@ pub struct SampleLog {
     dir: PathBuf,
     path: PathBuf,
     writer: Option<mcap::Writer<BufWriter<File>>>,
+    /// A second handle of the current segment, to cut a failed append off its end.
+    file: Option<File>,
+    /// Length of the current segment after its last complete sample (bytes).
+    good_len: u64,
     channel: u16,
     sequence: u32,
+    /// Samples not yet in a segment (a write failed: full or failing disk), oldest first.
+    pending: VecDeque<SlipSample>,
+    /// `close` was called: appends are refused.
+    closed: bool,
 }
+
+/// Most samples kept in memory while the disk refuses them (about 300 B each).
+const MAX_PENDING: usize = 1 << 20;
 
 impl SampleLog {
     /// Opens the log in `data_dir/samples`, returning every complete sample already logged
@@ -149,43 +163,69 @@ impl SampleLog {
         let dir = data_dir.join("samples");
         fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
         let mut samples = Vec::new();
-        let segs = numbered(&dir, "segment-", ".mcap")?;
-        for (_, p) in &segs {
+        for (_, p) in &numbered(&dir, "segment-", ".mcap")? {
             let (s, _) = read_sample_file(p)?;
             samples.extend(s.iter().map(sample_from_msg));
         }
-        let next = segs.last().map(|(n, _)| n + 1).unwrap_or(0);
-        let path = dir.join(format!("segment-{next:06}.mcap"));
-        let file = File::create(&path).map_err(|e| io_err(&path, e))?;
+        let mut log = Self {
+            path: dir.clone(),
+            dir,
+            writer: None,
+            file: None,
+            good_len: 0,
+            channel: 0,
+            sequence: 0,
+            pending: VecDeque::new(),
+            closed: false,
+        };
+        log.start_segment()?;
+        Ok((log, samples))
+    }
+
+    /// Starts the next segment: header, schema and channel written and flushed. A segment that
+    /// cannot be started (no space) is removed, so it never reads back as a broken file.
+    fn start_segment(&mut self) -> Result<()> {
+        let next = numbered(&self.dir, "segment-", ".mcap")?
+            .last()
+            .map_or(0, |(n, _)| n + 1);
+        let path = self.dir.join(format!("segment-{next:06}.mcap"));
+        let started = Self::create_segment(&path);
+        if started.is_err() {
+            let _ = fs::remove_file(&path);
+        }
+        let (writer, file, channel) = started?;
+        self.good_len = file.metadata().map_err(|e| io_err(&path, e))?.len();
+        self.path = path;
+        self.writer = Some(writer);
+        self.file = Some(file);
+        self.channel = channel;
+        self.sequence = 0;
+        Ok(())
+    }
+
+    fn create_segment(path: &Path) -> Result<(mcap::Writer<BufWriter<File>>, File, u16)> {
+        let file = File::create(path).map_err(|e| io_err(path, e))?;
+        let handle = file.try_clone().map_err(|e| io_err(path, e))?;
         let mut writer = mcap::WriteOptions::new()
             .compression(None)
             .profile("ros2")
             .use_chunks(false)
             .create(BufWriter::new(file))
-            .map_err(|e| log_err(&path, e))?;
+            .map_err(|e| log_err(path, e))?;
         let schema = writer
             .add_schema(
                 SlipSample::TYPE_NAME,
                 "ros2msg",
                 SlipSample::SCHEMA_TEXT.as_bytes(),
             )
-            .map_err(|e| log_err(&path, e))?;
+            .map_err(|e| log_err(path, e))?;
         let mut meta = BTreeMap::new();
         meta.insert("offered_qos_profiles".to_string(), String::new());
         let channel = writer
             .add_channel(schema, SAMPLE_LOG_TOPIC, "cdr", &meta)
-            .map_err(|e| log_err(&path, e))?;
-        writer.flush().map_err(|e| log_err(&path, e))?;
-        Ok((
-            Self {
-                dir,
-                path,
-                writer: Some(writer),
-                channel,
-                sequence: 0,
-            },
-            samples,
-        ))
+            .map_err(|e| log_err(path, e))?;
+        writer.flush().map_err(|e| log_err(path, e))?;
+        Ok((writer, handle, channel))
     }
 
     /// Folder of the log segments.
@@ -193,14 +233,44 @@ impl SampleLog {
         &self.dir
     }
 
+    /// Samples waiting for the disk (a write failed; they are written first by the next
+    /// append that succeeds).
+    pub fn pending(&self) -> usize {
+        self.pending.len()
+    }
+
     /// Appends one sample (as [`crate::output::sample_msg`] gives it) and flushes it to the OS
-    /// before returning.
+    /// before returning. When the disk refuses it (full, failing), the segment is cut back to its
+    /// last complete sample and closed, the sample is kept in memory, and the error returned;
+    /// the next append starts a new segment and writes every kept sample first, so logging
+    /// resumes, in order, when space returns.
     pub fn append(&mut self, sample: &SlipSample) -> Result<()> {
+        if self.closed {
+            return Err(log_err(&self.path, "log is closed"));
+        }
+        if self.pending.len() >= MAX_PENDING {
+            self.pending.pop_front();
+        }
+        self.pending.push_back(sample.clone());
+        if self.writer.is_none() {
+            self.start_segment()?;
+        }
+        while let Some(next) = self.pending.pop_front() {
+            if let Err(e) = self.write_one(&next) {
+                self.pending.push_front(next);
+                self.abandon_segment();
+                return Err(e);
+            }
+        }
+        Ok(())
+    }
+
+    fn write_one(&mut self, sample: &SlipSample) -> Result<()> {
         let path = self.path.clone();
         let w = self
             .writer
             .as_mut()
-            .ok_or_else(|| log_err(&path, "log is closed"))?;
+            .ok_or_else(|| log_err(&path, "no open segment"))?;
         let data = slipmap_msgs::encode_cdr(sample).map_err(|e| log_err(&path, e))?;
         let t = sample.header.stamp.to_nanos().max(0) as u64;
         w.write_to_known_channel(
@@ -213,13 +283,29 @@ impl SampleLog {
             &data,
         )
         .map_err(|e| log_err(&path, e))?;
-        self.sequence = self.sequence.wrapping_add(1);
         w.flush().map_err(|e| log_err(&path, e))?;
+        self.sequence = self.sequence.wrapping_add(1);
+        if let Some(f) = &self.file {
+            self.good_len = f.metadata().map_err(|e| io_err(&path, e))?.len();
+        }
         Ok(())
+    }
+
+    /// Drops the current segment's writer after a failed write and cuts the file back to its
+    /// last complete sample (whatever the writer's drop or the failed write left after it).
+    fn abandon_segment(&mut self) {
+        drop(self.writer.take());
+        if let Some(f) = self.file.take() {
+            if let Err(e) = f.set_len(self.good_len) {
+                tracing::warn!(path = %self.path.display(), "cutting the failed sample log segment: {e}");
+            }
+        }
     }
 
     /// Finishes the current segment (writes its summary); later appends are refused.
     pub fn close(&mut self) -> Result<()> {
+        self.closed = true;
+        self.file = None;
         if let Some(mut w) = self.writer.take() {
             w.finish().map_err(|e| log_err(&self.path, e))?;
             let mut inner = w.into_inner();
@@ -324,6 +410,25 @@ mod tests {
         s.header.stamp =
             slipmap_msgs::builtin_interfaces::Time::from_nanos(i as i64 * 1_000_000_000);
         s
+    }
+
+    #[test]
+    fn a_segment_cut_inside_its_header_is_skipped_not_fatal() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let (mut log, _) = SampleLog::open(dir.path()).unwrap();
+            log.append(&sample(1)).unwrap();
+        }
+        // a crash while a new segment was being started: 12 bytes of magic and header
+        let cut = dir.path().join("samples/segment-000001.mcap");
+        fs::write(&cut, b"\x89MCAP0\r\n\x01\x10\x00\x00").unwrap();
+        fs::write(
+            dir.path().join("samples/segment-000002.mcap"),
+            b"not an mcap file",
+        )
+        .unwrap();
+        let (_log, old) = SampleLog::open(dir.path()).unwrap();
+        assert_eq!(old.iter().map(|s| s.id).collect::<Vec<_>>(), vec![1]);
     }
 
     #[test]

@@ -371,9 +371,13 @@ impl Pipeline {
         }
         let msg = output::sample_msg(&sample, &self.params.odom_frame);
         if let Err(e) = self.log.append(&msg) {
+            // counted in the status and /diagnostics; the sample stays in memory and in the log's
+            // queue, written first when the disk takes samples again
+            self.drops.add_named("sample_log_write_failed", 1);
             tracing::error!(
-                "sample {} not logged: {}",
+                "sample {} not logged yet ({} kept in memory until the disk takes them): {}",
                 sample.id,
+                self.log.pending(),
                 crate::refit::error_chain(&e)
             );
         }
