@@ -96,10 +96,9 @@ fn wait_for_samples_and_model(data: &Path) -> Vec<u64> {
 }
 
 fn latest_model_version(data_dir: &Path) -> Option<u32> {
-    slipmap_pipeline::persist::latest_model_snapshot(data_dir)
+    slipmap_pipeline::persist::latest_model_version(data_dir)
         .ok()
         .flatten()
-        .map(|(v, _, _)| v)
 }
 
 #[test]

@@ -203,7 +203,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("tmp");
         crate::persist::write_model_snapshot(dir.path(), 1, "{\"model\": [1, 2").expect("write");
         let mut t = crate::training::Training::new(&crate::Params::default()).expect("training");
-        let e = t.load(dir.path(), 0).unwrap_err();
+        let e = t.load(dir.path(), 0, None).unwrap_err();
         assert!(matches!(e, PipelineError::Snapshot { .. }), "{e:?}");
         let inner = e.source().expect("the parse error is kept");
         assert!(inner.downcast_ref::<serde_json::Error>().is_some(), "{e:?}");

@@ -86,14 +86,23 @@ impl Appearance {
         )
     }
 
-    /// Reloads the texton featurizer of an earlier run and recomputes the reloaded texton
-    /// samples' features from their stored patches ([`TextonRefit::load`]); a no-op otherwise.
-    pub fn load(&mut self, data_dir: &Path, samples: &mut [Sample], drops: &mut Drops) {
-        if let Some(r) = self.refit.as_mut() {
-            if let Some(f) = r.load(data_dir, samples, drops) {
-                self.featurizer = Some(Arc::new(f));
-            }
+    /// Reloads the texton featurizer of model version `model` and recomputes the reloaded
+    /// texton samples' features from their stored patches ([`TextonRefit::load`]); a no-op
+    /// otherwise. Returns the first model version that does not fit the featurizer reloaded
+    /// (when the model's own could not be read).
+    pub fn load(
+        &mut self,
+        data_dir: &Path,
+        model: Option<u32>,
+        samples: &mut [Sample],
+        drops: &mut Drops,
+    ) -> Option<u32> {
+        let r = self.refit.as_mut()?;
+        let (f, models_from) = r.load(data_dir, model, samples, drops);
+        if let Some(f) = f {
+            self.featurizer = Some(Arc::new(f));
         }
+        models_from
     }
 
     /// The crop of a cell's training patch a texton sample stores (`None` for the other kinds).

@@ -380,20 +380,18 @@ pub fn latest_model_version(data_dir: &Path) -> Result<Option<u32>> {
         .map(|(n, _)| (*n).min(u64::from(u32::MAX)) as u32))
 }
 
-/// The newest model snapshot (version, path, text), if any.
-pub fn latest_model_snapshot(data_dir: &Path) -> Result<Option<(u32, PathBuf, String)>> {
+/// The model snapshot files (version, path), oldest first; their text is not read.
+pub fn model_snapshots(data_dir: &Path) -> Result<Vec<(u32, PathBuf)>> {
     let files = numbered(&data_dir.join("models"), "model-", ".json")?;
-    match files.last() {
-        None => Ok(None),
-        Some((n, p)) => {
-            let text = fs::read_to_string(p).map_err(|e| io_err(p, e))?;
-            Ok(Some((
-                (*n).min(u64::from(u32::MAX)) as u32,
-                p.clone(),
-                text,
-            )))
-        }
-    }
+    Ok(files
+        .into_iter()
+        .map(|(n, p)| (n.min(u64::from(u32::MAX)) as u32, p))
+        .collect())
+}
+
+/// Reads a model snapshot's text.
+pub fn read_model_snapshot(path: &Path) -> Result<String> {
+    fs::read_to_string(path).map_err(|e| io_err(path, e))
 }
 
 #[cfg(test)]
@@ -490,14 +488,14 @@ mod tests {
     }
 
     #[test]
-    fn model_snapshots_are_atomic_and_latest_wins() {
+    fn model_snapshots_are_atomic_and_listed_by_version() {
         let dir = tempfile::tempdir().unwrap();
-        assert!(latest_model_snapshot(dir.path()).unwrap().is_none());
-        write_model_snapshot(dir.path(), 1, "{\"a\":1}").unwrap();
+        assert!(model_snapshots(dir.path()).unwrap().is_empty());
         write_model_snapshot(dir.path(), 12, "{\"a\":12}").unwrap();
+        write_model_snapshot(dir.path(), 1, "{\"a\":1}").unwrap();
         fs::write(dir.path().join("models/model-000013.json.tmp"), "{\"half").unwrap();
-        let (v, _, text) = latest_model_snapshot(dir.path()).unwrap().unwrap();
-        assert_eq!(v, 12);
-        assert_eq!(text, "{\"a\":12}");
+        let v = model_snapshots(dir.path()).unwrap();
+        assert_eq!(v.iter().map(|x| x.0).collect::<Vec<_>>(), [1, 12]);
+        assert_eq!(read_model_snapshot(&v[1].1).unwrap(), "{\"a\":12}");
     }
 }

@@ -118,9 +118,32 @@ impl Pipeline {
             if !p.samples.is_empty() {
                 tracing::info!(n = p.samples.len(), "reloaded samples from the sample log");
             }
-            p.appearance.load(&p.data_dir, &mut p.samples, &mut p.drops);
-            if let Err(e) = p.load_model() {
-                tracing::warn!("no model reloaded: {}", crate::refit::error_chain(&e));
+            let model = match p.load_model() {
+                Ok(v) => Some(v),
+                Err(e) => {
+                    tracing::warn!("no model reloaded: {}", crate::refit::error_chain(&e));
+                    None
+                }
+            };
+            let models_from = p
+                .appearance
+                .load(&p.data_dir, model, &mut p.samples, &mut p.drops);
+            if let (Some(v), Some(from)) = (model, models_from) {
+                if v >= from {
+                    // the model's featurizer was unreadable: take a model of the one reloaded
+                    tracing::warn!(
+                        version = v,
+                        "model snapshot does not fit the texton featurizer reloaded"
+                    );
+                    p.training.forget_model();
+                    let n = p.samples.len();
+                    if let Err(e) = p.training.load(&p.data_dir, n, Some(from)) {
+                        tracing::warn!(
+                            "no model of the reloaded featurizer: {}; training afresh",
+                            crate::refit::error_chain(&e)
+                        );
+                    }
+                }
             }
         }
         Ok(p)
@@ -206,7 +229,7 @@ impl Pipeline {
 
     /// Loads the newest model snapshot of the data directory (`~/load_model`); returns its version.
     pub fn load_model(&mut self) -> Result<u32> {
-        self.training.load(&self.data_dir, self.samples.len())
+        self.training.load(&self.data_dir, self.samples.len(), None)
     }
 
     /// Forgets everything learnt (`~/reset`): samples (and the log), model, cell map.

@@ -283,22 +283,30 @@ pub(crate) struct TextonRefit {
 }
 
 impl TextonRefit {
-    /// Reloads the featurizer and recomputes every texton sample's features from its stored
-    /// patch; unusable patches are counted and logged, their samples keep their logged features.
+    /// Reloads the featurizer that model version `model` was trained with (an older readable
+    /// one when its file is damaged) and recomputes every texton sample's features from its
+    /// stored patch; unusable patches are counted and logged, their samples keep their logged
+    /// features. Returns the featurizer and, when it is not the model's, the first model version
+    /// that does not fit it (0: none does).
     pub fn load(
         &mut self,
         data_dir: &Path,
+        model: Option<u32>,
         samples: &mut [Sample],
         drops: &mut Drops,
-    ) -> Option<Featurizer> {
+    ) -> (Option<Featurizer>, Option<u32>) {
         if let Ok(Some(m)) = read_manifest(data_dir) {
             self.max_version = m.entries.iter().map(|e| e.version).max().unwrap_or(0);
         }
-        let loaded = match load_featurizer(data_dir) {
-            Ok(l) => l,
+        let (loaded, models_from) = match load_featurizer(data_dir, model) {
+            Ok(Some(l)) => {
+                let from = l.models_from;
+                (Some((l.entry, l.featurizer)), from)
+            }
+            Ok(None) => (None, None),
             Err(e) => {
                 tracing::error!("texton featurizer not reloaded: {}", error_chain(&e));
-                None
+                (None, Some(0))
             }
         };
         let idx: Vec<usize> = (0..samples.len())
@@ -335,7 +343,9 @@ impl TextonRefit {
                 "stored patches unusable: those samples keep their logged features"
             );
         }
-        let (entry, f) = loaded?;
+        let Some((entry, f)) = loaded else {
+            return (None, models_from);
+        };
         self.max_version = self.max_version.max(entry.version);
         tracing::info!(
             version = entry.version,
@@ -344,7 +354,7 @@ impl TextonRefit {
             "texton featurizer reloaded"
         );
         self.entry = Some(entry);
-        Some(f)
+        (Some(f), models_from)
     }
 
     /// Records the first fit (message path, on `n_bank` banked crops): saves it as the next

@@ -99,29 +99,55 @@ impl Training {
         persist::write_model_snapshot(data_dir, self.model_version, &text)
     }
 
-    /// Loads the newest snapshot of `data_dir` (trained on at most `n_samples_known` of the
-    /// samples); returns its version.
-    pub fn load(&mut self, data_dir: &Path, n_samples_known: usize) -> Result<u32> {
-        let (version, path, text) =
-            persist::latest_model_snapshot(data_dir)?.ok_or_else(|| PipelineError::Model {
-                path: data_dir.join("models").display().to_string(),
-                reason: "no snapshot".into(),
-            })?;
-        let (model, n_samples) =
-            parse_snapshot(&text).map_err(|source| PipelineError::Snapshot {
-                path: path.display().to_string(),
-                source,
-            })?;
-        self.model = Some(Arc::new(model));
-        self.model_version = version;
-        self.model_n_samples = n_samples.min(n_samples_known);
-        tracing::info!(
-            version,
-            n_samples,
-            "loaded model snapshot {}",
-            path.display()
-        );
-        Ok(version)
+    /// Loads the newest readable snapshot of `data_dir` below version `below` (any when `None`),
+    /// trained on at most `n_samples_known` of the samples; returns its version. A snapshot that
+    /// cannot be read or parsed (corrupt, cut short by a failing disk) is skipped with a warning
+    /// and the one before it is used.
+    pub fn load(
+        &mut self,
+        data_dir: &Path,
+        n_samples_known: usize,
+        below: Option<u32>,
+    ) -> Result<u32> {
+        let files = persist::model_snapshots(data_dir)?;
+        let mut last_err = None;
+        for (version, path) in files.into_iter().rev() {
+            if below.is_some_and(|b| version >= b) {
+                continue;
+            }
+            let parsed = persist::read_model_snapshot(&path).and_then(|text| {
+                parse_snapshot(&text).map_err(|source| PipelineError::Snapshot {
+                    path: path.display().to_string(),
+                    source,
+                })
+            });
+            let (model, n_samples) = match parsed {
+                Ok(m) => m,
+                Err(e) => {
+                    tracing::warn!(
+                        "skipping model snapshot {}: {}",
+                        path.display(),
+                        crate::refit::error_chain(&e)
+                    );
+                    last_err = Some(e);
+                    continue;
+                }
+            };
+            self.model = Some(Arc::new(model));
+            self.model_version = version;
+            self.model_n_samples = n_samples.min(n_samples_known);
+            tracing::info!(
+                version,
+                n_samples,
+                "loaded model snapshot {}",
+                path.display()
+            );
+            return Ok(version);
+        }
+        Err(last_err.unwrap_or_else(|| PipelineError::Model {
+            path: data_dir.join("models").display().to_string(),
+            reason: "no snapshot".into(),
+        }))
     }
 
     /// The texton refit that came with the model just swapped in, if any (taken once).

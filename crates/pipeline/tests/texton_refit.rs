@@ -345,3 +345,59 @@ fn samples_made_during_the_refit_job_catch_up() {
         assert_eq!(bits(&s.features), bits(&want), "sample {}", s.id);
     }
 }
+
+/// Cuts a file to half its length, as a failing disk or a copy cut short would leave it.
+fn cut_in_half(path: &Path) {
+    let b = std::fs::read(path).unwrap();
+    std::fs::write(path, &b[..b.len() / 2]).unwrap();
+}
+
+/// A damaged newest model snapshot is skipped: the restart takes the snapshot before it (with
+/// the featurizer that one was trained on), and a damaged refit featurizer file makes the restart
+/// take the older featurizer and the newest model trained on it.
+#[test]
+fn restart_skips_a_damaged_snapshot_or_featurizer_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let prm = params("texton");
+    let v1 = seed_first_featurizer(dir.path(), prm.seed as u64);
+    let (newest, v2) = {
+        let mut p = Pipeline::new(prm.clone(), dir.path()).unwrap();
+        record(&mut p, 0, 65);
+        (p.status().model_version, json(&p.featurizer().unwrap()))
+    };
+    let first = refit::read_manifest(dir.path()).unwrap().unwrap().entries[1].first_model_version;
+    let snapshots: Vec<u32> = persist::model_snapshots(dir.path())
+        .unwrap()
+        .iter()
+        .map(|x| x.0)
+        .collect();
+    assert!(
+        newest > first && first > 1,
+        "{newest} {first} {snapshots:?}"
+    );
+    let before = *snapshots.iter().filter(|&&v| v < newest).max().unwrap();
+    assert!(before >= first, "{before} {first}");
+
+    cut_in_half(&dir.path().join(format!("models/model-{newest:06}.json")));
+    let q = Pipeline::new(prm.clone(), dir.path()).unwrap();
+    assert_eq!(q.status().model_version, before, "the snapshot before");
+    assert_eq!(json(&q.featurizer().unwrap()), v2);
+    assert_eq!(q.samples().len(), 65, "no sample lost");
+    drop(q);
+
+    cut_in_half(&refit::featurizer_path(dir.path(), 2));
+    let r = Pipeline::new(prm, dir.path()).unwrap();
+    assert_eq!(
+        json(&r.featurizer().unwrap()),
+        json(&v1),
+        "the older featurizer"
+    );
+    assert_eq!(r.status().model_version, first - 1, "its newest model");
+    assert_eq!(r.samples().len(), 65, "no sample lost");
+    for s in r.samples() {
+        assert_eq!(
+            bits(&s.features),
+            bits(&stored_features(dir.path(), &v1, s))
+        );
+    }
+}

@@ -196,25 +196,68 @@ pub fn save_featurizer(
     Ok(back.featurizer)
 }
 
-/// Loads the featurizer a restart uses ([`select_entry`]; the legacy `featurizer.json` as
-/// version 1 when there is no manifest); `None` when there is none.
+/// A featurizer version read back on start.
+#[derive(Debug)]
+pub struct LoadedFeaturizer {
+    /// Its manifest entry.
+    pub entry: FeaturizerEntry,
+    /// The featurizer.
+    pub featurizer: Featurizer,
+    /// When the version the model needs could not be read and an older one is used: the first
+    /// model version trained on a newer featurizer (models from this version on do not fit it).
+    pub models_from: Option<u32>,
+}
+
+/// Reads featurizer version `entry.version`.
+fn read_version(data_dir: &Path, entry: &FeaturizerEntry) -> Result<Featurizer, RefitError> {
+    let path = featurizer_path(data_dir, entry.version);
+    let text = std::fs::read_to_string(&path).map_err(|source| RefitError::Read {
+        path: path.clone(),
+        source,
+    })?;
+    let f: FileIn =
+        serde_json::from_str(&text).map_err(|source| RefitError::Json { path, source })?;
+    debug_assert_eq!(f.version, entry.version);
+    Ok(f.featurizer)
+}
+
+/// Loads the featurizer a restart uses with model version `model` ([`select_entry`]; the legacy
+/// `featurizer.json` as version 1 when there is no manifest); `None` when there is none. A
+/// version file that cannot be read or parsed is skipped with a warning and the next older
+/// version is used (its `models_from` then says which models no longer fit).
 pub fn load_featurizer(
     data_dir: &Path,
-) -> Result<Option<(FeaturizerEntry, Featurizer)>, RefitError> {
-    let latest = persist::latest_model_version(data_dir).unwrap_or(None);
+    model: Option<u32>,
+) -> Result<Option<LoadedFeaturizer>, RefitError> {
     if let Some(m) = read_manifest(data_dir)? {
-        let Some(entry) = select_entry(&m.entries, latest) else {
+        let Some(selected) = select_entry(&m.entries, model) else {
             return Ok(None);
         };
-        let path = featurizer_path(data_dir, entry.version);
-        let text = std::fs::read_to_string(&path).map_err(|source| RefitError::Read {
-            path: path.clone(),
-            source,
-        })?;
-        let f: FileIn =
-            serde_json::from_str(&text).map_err(|source| RefitError::Json { path, source })?;
-        debug_assert_eq!(f.version, entry.version);
-        return Ok(Some((entry, f.featurizer)));
+        let mut tried: Vec<FeaturizerEntry> = m.entries.clone();
+        tried.retain(|e| e.version <= selected.version);
+        tried.sort_by_key(|e| std::cmp::Reverse(e.version));
+        let mut last_err = None;
+        for (i, entry) in tried.iter().enumerate() {
+            match read_version(data_dir, entry) {
+                Ok(featurizer) => {
+                    let models_from = (i > 0).then(|| tried[i - 1].first_model_version);
+                    return Ok(Some(LoadedFeaturizer {
+                        entry: *entry,
+                        featurizer,
+                        models_from,
+                    }));
+                }
+                Err(e) => {
+                    tracing::warn!(
+                        version = entry.version,
+                        "skipping texton featurizer version: {}",
+                        error_chain(&e)
+                    );
+                    last_err = Some(e);
+                }
+            }
+        }
+        return Err(last_err.unwrap_or(RefitError::NoPatches));
     }
     let path = data_dir.join(LEGACY_FEATURIZER_FILE);
     let text = match std::fs::read_to_string(&path) {
@@ -231,7 +274,11 @@ pub fn load_featurizer(
         base_n: n,
         first_model_version: 0,
     };
-    Ok(Some((entry, f)))
+    Ok(Some(LoadedFeaturizer {
+        entry,
+        featurizer: f,
+        models_from: None,
+    }))
 }
 
 #[cfg(test)]
