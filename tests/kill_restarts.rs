@@ -1,0 +1,191 @@
+//! `slipmap node` killed with SIGKILL at random points of live runs and restarted on the same data
+//! directory, again and again (ROS domain 75; issue: reliability). Each cycle starts the node and
+//! the simulator publishing the tiny world (its seed changes per cycle), kills the node after a
+//! random 1.5-14 s (seeded: the points fall during training, sample appends, model snapshot
+//! writes or frame processing), restarts it at once while the data flows, waits for its first
+//! costmap, and kills it again 0-4 s later. After every kill: no sample logged before it is lost,
+//! none is duplicated. The restart-to-first-costmap delays are printed and their median must be
+//! within 2 s.
+//! `SLIPMAP_KILLS` sets the number of cycles (default 3, as CI runs it; docs/reliability.md
+//! reports a 20-cycle run).
+
+#![allow(clippy::unwrap_used)] // test helpers
+
+mod common;
+
+#[path = "../crates/fuzzing/src/mutate.rs"]
+#[allow(dead_code)]
+mod mutate;
+
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use slipmap_msgs::nav_msgs::OccupancyGrid;
+use slipmap_node::dds::{qos_latched, start_node, DdsConfig};
+use slipmap_node::ros2_client::{self, MessageTypeName, Name, NodeOptions};
+
+const DOMAIN: u16 = 75;
+const DEFAULT_KILLS: usize = 3;
+
+fn slipmap(args: &[&str]) -> common::Proc {
+    common::spawn_slipmap(DOMAIN, "error,rustdds=off,ros2_client=off", args)
+}
+
+/// Sample ids of the data directory's log, read as the pipeline reloads it.
+fn logged_ids(data_dir: &Path) -> Vec<u64> {
+    let Ok(rd) = std::fs::read_dir(data_dir.join("samples")) else {
+        return Vec::new();
+    };
+    let mut files: Vec<_> = rd.map(|e| e.unwrap().path()).collect();
+    files.sort();
+    files
+        .iter()
+        .filter_map(|f| slipmap_pipeline::persist::read_sample_file(f).ok())
+        .flat_map(|(s, _)| s.into_iter().map(|s| s.sample_id))
+        .collect()
+}
+
+fn latest_model_version(data_dir: &Path) -> Option<u32> {
+    slipmap_pipeline::persist::latest_model_version(data_dir)
+        .ok()
+        .flatten()
+}
+
+/// Time until the next costmap arrives (from the call), if within `limit`.
+fn first_costmap_within(
+    costmaps: &ros2_client::Subscription<OccupancyGrid>,
+    limit: Duration,
+) -> Option<Duration> {
+    let t0 = Instant::now();
+    while t0.elapsed() < limit {
+        if let Ok(Some(_)) = costmaps.take() {
+            return Some(t0.elapsed());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    None
+}
+
+#[test]
+fn sigkill_at_random_points_loses_no_logged_sample() {
+    if common::shared_data().is_none() {
+        eprintln!("skipping: ../shared/data not found (the tiny world's textures)");
+        return;
+    }
+    let kills = std::env::var("SLIPMAP_KILLS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(DEFAULT_KILLS);
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    let data_dir = format!("data_dir:={}", data.display());
+    let node_args = [
+        "node",
+        "--ros-args",
+        "-p",
+        &data_dir,
+        "-p",
+        "min_train_samples:=6",
+        "-p",
+        "retrain_every_samples:=3",
+    ];
+    let ctx = DdsConfig {
+        domain_id: DOMAIN,
+        localhost_only: true,
+    }
+    .context()
+    .unwrap();
+    let mut me = start_node(
+        &ctx,
+        "/",
+        "kill_restarts_test",
+        NodeOptions::new().enable_rosout(false),
+    )
+    .unwrap();
+    let cm_t = me
+        .create_topic(
+            &Name::parse("/slipmap/costmap").unwrap(),
+            MessageTypeName::new("nav_msgs", "OccupancyGrid"),
+            &qos_latched(),
+        )
+        .unwrap();
+    let costmaps = me
+        .create_subscription::<OccupancyGrid>(&cm_t, Some(qos_latched()))
+        .unwrap();
+    let mut rng = mutate::Rng::new(0x6b11);
+    let mut logged: BTreeSet<u64> = BTreeSet::new();
+    let mut delays_s = Vec::new();
+    // Checks the log after a kill: nothing logged before is lost, nothing is duplicated.
+    let check = |logged: &mut BTreeSet<u64>, kill: usize, when: Duration| {
+        let ids = logged_ids(&data);
+        let set: BTreeSet<u64> = ids.iter().copied().collect();
+        assert_eq!(set.len(), ids.len(), "kill {kill}: duplicate sample ids");
+        let lost: Vec<_> = logged.difference(&set).collect();
+        assert!(lost.is_empty(), "kill {kill}: samples {lost:?} lost");
+        eprintln!(
+            "kill {kill} after {:.1} s: {} samples logged (+{}), model {:?}",
+            when.as_secs_f64(),
+            ids.len(),
+            ids.len() - logged.len(),
+            latest_model_version(&data)
+        );
+        *logged = set;
+    };
+    let cycles = kills.div_ceil(2);
+    for cycle in 0..cycles {
+        // the simulator publishes for the whole cycle; the node is killed at a random point,
+        // restarted at once on the same data while the data flows, and killed again
+        let seed = (cycle + 1).to_string();
+        let mut sim_args = common::tiny_sim_publish_args("40").to_vec();
+        sim_args[6] = &seed;
+        while let Ok(Some(_)) = costmaps.take() {}
+        let started = Instant::now();
+        let mut node = slipmap(&node_args);
+        let sim = slipmap(&sim_args);
+        let flowing = first_costmap_within(&costmaps, Duration::from_secs(20));
+        assert!(
+            flowing.is_some(),
+            "cycle {cycle}: no costmap from the first node"
+        );
+        let first_kill = started.elapsed() + Duration::from_millis(500 + rng.below(12_000) as u64);
+        std::thread::sleep(first_kill.saturating_sub(started.elapsed()));
+        node.0.kill().unwrap(); // SIGKILL
+        let _ = node.0.wait();
+        check(&mut logged, 2 * cycle, first_kill);
+        if 2 * cycle + 1 >= kills {
+            break;
+        }
+        while let Ok(Some(_)) = costmaps.take() {}
+        let mut node = slipmap(&node_args);
+        let d = first_costmap_within(&costmaps, Duration::from_secs(10))
+            .expect("a costmap after the restart");
+        eprintln!(
+            "restart {cycle}: first costmap after {:.2} s",
+            d.as_secs_f64()
+        );
+        delays_s.push(d.as_secs_f64());
+        let second_kill = Duration::from_millis(rng.below(4_000) as u64);
+        std::thread::sleep(second_kill);
+        node.0.kill().unwrap(); // SIGKILL
+        let _ = node.0.wait();
+        check(&mut logged, 2 * cycle + 1, d + second_kill);
+        drop(sim);
+    }
+    assert!(!logged.is_empty(), "no sample was ever logged");
+    delays_s.sort_by(f64::total_cmp);
+    let median = delays_s.get(delays_s.len() / 2).copied();
+    eprintln!(
+        "{kills} kills: {} samples logged, 0 lost; restart -> first costmap over {} restarts: median {median:?} s, max {:?} s",
+        logged.len(),
+        delays_s.len(),
+        delays_s.last()
+    );
+    if let Some(median) = median {
+        // data reload, DDS discovery of the running publisher, the first frame
+        assert!(
+            median <= 2.0,
+            "first costmap median {median:.2} s after a restart"
+        );
+    }
+}
