@@ -8,6 +8,7 @@ pub mod bench;
 pub mod config;
 pub mod dds;
 pub mod error;
+mod input_clock;
 pub mod logging;
 pub mod params_file;
 pub mod play;

@@ -32,6 +32,7 @@ use crate::dds::{
     BoundedPublisher,
 };
 use crate::error::{NodeError, Result};
+use crate::input_clock::InputClock;
 use slipmap_pipeline::refit::error_chain;
 
 /// Which pipeline input a subscription feeds.
@@ -319,49 +320,6 @@ impl Outlets {
     }
 }
 
-/// The time (ns) the node hands the pipeline with each input. DDS delivers topics
-/// independently: a reliable queue catching up (odometry under load) arrives behind a
-/// keep-last-1 `/clock`, which the pipeline would take for a clock jump backwards and reset its
-/// map. So the node passes the newest stamp seen on any topic, and passes a stamp going
-/// backwards only when it goes back by more than the jump threshold on the *same* topic (a
-/// restarted bag or simulator), which still resets the pipeline as intended.
-#[derive(Debug, Clone)]
-struct InputClock {
-    newest_ns: i64,
-    last_per_topic_ns: Vec<i64>,
-    jump_ns: i64,
-}
-
-impl InputClock {
-    fn new(n_topics: usize, jump_ns: i64) -> Self {
-        InputClock {
-            newest_ns: 0,
-            last_per_topic_ns: vec![i64::MIN; n_topics],
-            jump_ns: jump_ns.max(0),
-        }
-    }
-
-    /// The time to pass with a message of topic `topic` stamped `stamp_ns` (<= 0: no stamp).
-    fn time_for(&mut self, topic: usize, stamp_ns: i64) -> i64 {
-        if stamp_ns <= 0 {
-            return self.newest_ns;
-        }
-        let Some(last) = self.last_per_topic_ns.get(topic).copied() else {
-            return self.newest_ns.max(stamp_ns);
-        };
-        if last != i64::MIN && stamp_ns < last.saturating_sub(self.jump_ns) {
-            // This topic itself went back in time: a genuine restart of the source.
-            self.last_per_topic_ns.fill(i64::MIN);
-            self.last_per_topic_ns[topic] = stamp_ns;
-            self.newest_ns = stamp_ns;
-            return stamp_ns;
-        }
-        self.last_per_topic_ns[topic] = last.max(stamp_ns);
-        self.newest_ns = self.newest_ns.max(stamp_ns);
-        self.newest_ns
-    }
-}
-
 /// Counters the node keeps besides the pipeline's own.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct NodeCounters {
@@ -382,6 +340,9 @@ pub struct NodeCounters {
     pub first_costmap_after_first_image_s: Option<f64>,
     /// Service calls served.
     pub service_calls: u64,
+    /// Stamps more than `clock_jump_reset_s` from the input clock that no second message
+    /// confirmed (lone outliers: handed on without moving the clock).
+    pub lone_stamp_jumps: u64,
 }
 
 struct Services {
@@ -531,6 +492,7 @@ pub fn run(cfg: NodeConfig, stop: Arc<AtomicBool>) -> Result<()> {
                             first_image_at.get_or_insert(arrived);
                         }
                         let stamp_ns = input_clock.time_for(inlet_index, input.header_stamp_ns());
+                        counters.lone_stamp_jumps = input_clock.unconfirmed_jumps();
                         for out in pipeline.handle(input, stamp_ns) {
                             if matches!(out.message, OutputMsg::Costmap(_)) {
                                 counters.costmaps += 1;
@@ -797,6 +759,7 @@ fn diagnostics(
             outlets.costmap.counts().held_no_subscriber,
         ),
         kv("service_calls", c.service_calls),
+        kv("lone_stamp_jumps", c.lone_stamp_jumps),
         kv("decode_errors", decode_errors),
         kv("rss_kb", crate::rss::rss_kb().unwrap_or(0)),
     ];
@@ -833,31 +796,6 @@ fn diagnostics(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn late_topics_do_not_look_like_a_clock_jump() {
-        let s = 1_000_000_000i64;
-        let mut c = InputClock::new(2, s);
-        assert_eq!(c.time_for(0, 3 * s), 3 * s); // /clock ahead
-        assert_eq!(c.time_for(1, s), 3 * s); // odometry 2 s behind: the newest time is kept
-        assert_eq!(c.time_for(1, s + 1), 3 * s);
-        assert_eq!(c.time_for(0, 0), 3 * s); // no stamp
-        assert_eq!(c.time_for(0, 4 * s), 4 * s);
-    }
-
-    #[test]
-    fn a_topic_going_back_in_time_is_passed_through() {
-        let s = 1_000_000_000i64;
-        let mut c = InputClock::new(2, s);
-        c.time_for(0, 10 * s);
-        c.time_for(1, 10 * s);
-        // Small reordering on one topic: kept monotone.
-        assert_eq!(c.time_for(0, 10 * s - s / 2), 10 * s);
-        // The source restarted: more than the threshold back on the same topic.
-        assert_eq!(c.time_for(0, 2 * s), 2 * s);
-        assert_eq!(c.time_for(1, 2 * s + 5), 2 * s + 5);
-        assert_eq!(c.time_for(0, 3 * s), 3 * s);
-    }
 
     #[test]
     fn quantiles_by_nearest_rank() {

@@ -291,8 +291,8 @@ impl FrameSync {
     }
 }
 
-/// Pushes a converted message into a buffer, counting a failed conversion or an out-of-order
-/// stamp; returns true when accepted.
+/// Pushes a converted message into a buffer, counting a failed conversion, an out-of-order
+/// stamp or a buffered stamp outlier dropped; returns true when accepted.
 fn buffer<T>(
     buf: &mut StampBuffer<T>,
     stamp_ns: i64,
@@ -306,8 +306,23 @@ fn buffer<T>(
             return false;
         }
     };
+    let healed = buf.healed();
     match buf.push(stamp_ns, v) {
-        Ok(()) => true,
+        Ok(()) => {
+            let outliers = buf.healed() - healed;
+            if outliers > 0 {
+                tracing::warn!(
+                    stamp_ns,
+                    outliers,
+                    "stamps ran behind a buffered one for {} messages: the newer one(s) dropped",
+                    crate::sync::HEAL_AFTER
+                );
+                for _ in 0..outliers {
+                    drops.count(DropReason::StampOutlier);
+                }
+            }
+            true
+        }
         Err(_) => {
             drops.count(DropReason::OutOfOrder);
             false

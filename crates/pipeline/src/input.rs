@@ -61,6 +61,9 @@ pub enum DropReason {
     BadCompressedImage,
     /// A compressed image on a camera that also publishes raw images (the raw ones are used).
     CompressedDuplicate,
+    /// A buffered message stamped so far ahead that the next messages of its topic were refused
+    /// (`sync::HEAL_AFTER` in a row); dropped then, so the topic goes on.
+    StampOutlier,
 }
 
 impl DropReason {
@@ -88,6 +91,7 @@ impl DropReason {
             DropReason::Undecodable => "undecodable",
             DropReason::BadCompressedImage => "bad_compressed_image",
             DropReason::CompressedDuplicate => "compressed_duplicate",
+            DropReason::StampOutlier => "stamp_outlier",
         }
     }
 }

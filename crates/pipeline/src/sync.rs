@@ -1,18 +1,26 @@
 //! Bounded, stamp-ordered message buffers and nearest-stamp lookup (the pipeline's message sync).
 //!
 //! Every buffer keeps at most `capacity` entries ordered by stamp (ns). A message older than the
-//! newest one already buffered is refused (counted as an out-of-order drop by the caller).
+//! newest one already buffered is refused (counted as an out-of-order drop by the caller),
+//! unless [`HEAL_AFTER`] messages in a row are refused: then the buffered values newer than the
+//! message are the odd ones (a lone stamp far ahead, or the old run of a restarted source) and are
+//! dropped, so one bad stamp cannot close a topic for good.
 
 use std::collections::VecDeque;
 
 /// Two stamped values around a stamp: (older stamp ns, value), (newer stamp ns, value).
 pub type Bracket<'a, T> = ((i64, &'a T), (i64, &'a T));
 
+/// Refused pushes in a row after which a buffer drops its values newer than the next push.
+pub const HEAL_AFTER: u32 = 3;
+
 /// A bounded buffer of stamped values in increasing stamp order.
 #[derive(Debug, Clone)]
 pub struct StampBuffer<T> {
     capacity: usize,
     items: VecDeque<(i64, T)>,
+    refused_in_row: u32,
+    healed: u64,
 }
 
 /// Why a value was refused by a [`StampBuffer`].
@@ -33,28 +41,44 @@ impl<T> StampBuffer<T> {
         Self {
             capacity: capacity.max(1),
             items: VecDeque::new(),
+            refused_in_row: 0,
+            healed: 0,
         }
     }
 
-    /// Appends a value; refuses stamps older than the newest (equal stamps replace it).
+    /// Appends a value; refuses stamps older than the newest (equal stamps replace it), except
+    /// after [`HEAL_AFTER`] refusals in a row, when the newer values are dropped instead.
     pub fn push(&mut self, stamp_ns: i64, value: T) -> Result<(), PushError> {
         if let Some((newest_ns, _)) = self.items.back() {
             let newest_ns = *newest_ns;
             if stamp_ns < newest_ns {
-                return Err(PushError::OutOfOrder {
-                    stamp_ns,
-                    newest_ns,
-                });
+                if self.refused_in_row < HEAL_AFTER {
+                    self.refused_in_row += 1;
+                    return Err(PushError::OutOfOrder {
+                        stamp_ns,
+                        newest_ns,
+                    });
+                }
+                while self.items.back().is_some_and(|(s, _)| *s > stamp_ns) {
+                    self.items.pop_back();
+                    self.healed += 1;
+                }
             }
-            if stamp_ns == newest_ns {
-                self.items.pop_back();
-            }
+        }
+        self.refused_in_row = 0;
+        if self.items.back().is_some_and(|(s, _)| *s == stamp_ns) {
+            self.items.pop_back();
         }
         self.items.push_back((stamp_ns, value));
         while self.items.len() > self.capacity {
             self.items.pop_front();
         }
         Ok(())
+    }
+
+    /// Values dropped so far because [`HEAL_AFTER`] later pushes in a row were older.
+    pub fn healed(&self) -> u64 {
+        self.healed
     }
 
     /// Number of buffered values.
@@ -158,6 +182,33 @@ mod tests {
         );
         b.push(40, 1).unwrap();
         assert_eq!(b.newest(), Some((40, &1)));
+    }
+
+    #[test]
+    fn a_lone_stamp_far_ahead_is_dropped_after_three_refusals() {
+        let mut b = StampBuffer::new(10);
+        for s in [10, 20, 30] {
+            b.push(s, s).unwrap();
+        }
+        b.push(3_600_000, 0).unwrap(); // an hour ahead
+        for s in [40, 50, 60] {
+            assert!(b.push(s, s).is_err());
+        }
+        assert_eq!(b.healed(), 0);
+        b.push(70, 70).unwrap();
+        assert_eq!(b.healed(), 1);
+        assert_eq!(
+            b.iter().map(|(s, _)| s).collect::<Vec<_>>(),
+            vec![10, 20, 30, 70]
+        );
+        // A lone stamp back is refused once and the stream goes on.
+        assert!(b.push(5, 5).is_err());
+        b.push(80, 80).unwrap();
+        assert!(b.push(75, 75).is_err());
+        assert!(b.push(76, 76).is_err());
+        b.push(90, 90).unwrap();
+        assert_eq!(b.healed(), 1);
+        assert_eq!(b.newest(), Some((90, &90)));
     }
 
     #[test]
