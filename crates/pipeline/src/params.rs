@@ -162,6 +162,9 @@ pub struct Params {
     pub train_latency_s: f64,
     /// Threads of the trainer's own rayon pool (the message path keeps the other cores).
     pub trainer_threads: i64,
+    /// Nice value (0-19) of the trainer's threads (Linux): above 0 they yield the CPU to the
+    /// message path when every core is busy.
+    pub trainer_nice: i64,
     // ---- outputs
     /// Predicted slip (%) at which the Nav2 speed mask reaches `min_speed_pct`.
     pub stop_slip_pct: f64,
@@ -239,6 +242,7 @@ impl Default for Params {
             deterministic_training: false,
             train_latency_s: 1.0,
             trainer_threads: 1,
+            trainer_nice: 10,
             stop_slip_pct: 60.0,
             min_speed_pct: 10.0,
             status_every_frames: 10,
@@ -538,6 +542,12 @@ impl Params {
             "trainer_threads",
             self.trainer_threads,
             "in 1..=64",
+        )?;
+        range(
+            (0..=19).contains(&self.trainer_nice),
+            "trainer_nice",
+            self.trainer_nice,
+            "in 0..=19",
         )?;
         range(
             pos(self.stop_slip_pct),

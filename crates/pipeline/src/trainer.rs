@@ -43,6 +43,20 @@ struct Job<M> {
     run: JobFn<M>,
 }
 
+/// Sets the calling thread's nice value to `nice` (Linux: a thread's own priority); a refusal is
+/// logged once per thread and training runs at the normal priority.
+fn lower_priority(nice: i32) {
+    if nice == 0 {
+        return;
+    }
+    #[cfg(target_os = "linux")]
+    if let Err(e) = rustix::process::setpriority_process(Some(rustix::thread::gettid()), nice) {
+        tracing::warn!("trainer thread kept its priority (setpriority to nice {nice}: {e})");
+    }
+    #[cfg(not(target_os = "linux"))]
+    tracing::debug!("trainer nice {nice} is applied on Linux only");
+}
+
 /// A worker thread running training jobs one at a time.
 pub struct Trainer<M: Send + 'static> {
     tx: Option<Sender<Job<M>>>,
@@ -53,13 +67,15 @@ pub struct Trainer<M: Send + 'static> {
 }
 
 impl<M: Send + 'static> Trainer<M> {
-    /// Starts the worker thread with a rayon pool of `threads` threads for the jobs.
-    pub fn new(threads: usize) -> Result<Self> {
+    /// Starts the worker thread with a rayon pool of `threads` threads for the jobs, all of them
+    /// at nice value `nice` (Linux; 0 leaves them at the process's priority).
+    pub fn new(threads: usize, nice: i32) -> Result<Self> {
         let (tx, job_rx) = crossbeam_channel::unbounded::<Job<M>>();
         let (res_tx, rx) = crossbeam_channel::unbounded::<TrainOutcome<M>>();
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads.max(1))
             .thread_name(|i| format!("slipmap-train-{i}"))
+            .start_handler(move |_| lower_priority(nice))
             .build()
             .map_err(|e| PipelineError::TrainerStart {
                 step: "building the training thread pool",
@@ -68,6 +84,7 @@ impl<M: Send + 'static> Trainer<M> {
         let handle = std::thread::Builder::new()
             .name("slipmap-trainer".into())
             .spawn(move || {
+                lower_priority(nice);
                 for job in job_rx.iter() {
                     let t0 = Instant::now();
                     let run = job.run;
@@ -165,7 +182,7 @@ mod tests {
 
     #[test]
     fn one_job_at_a_time_and_results_come_back() {
-        let mut t: Trainer<usize> = Trainer::new(1).unwrap();
+        let mut t: Trainer<usize> = Trainer::new(1, 10).unwrap();
         let (gate_tx, gate_rx) = crossbeam_channel::bounded::<()>(0);
         let a = t
             .submit(
@@ -199,5 +216,25 @@ mod tests {
             .unwrap();
         assert_eq!(b.id, 1);
         assert!(t.wait().unwrap().unwrap().result.is_err());
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn jobs_run_at_the_trainer_nice_value() {
+        let own =
+            || rustix::process::getpriority_process(Some(rustix::thread::gettid())).unwrap_or(-99);
+        let caller = own();
+        let mut t: Trainer<i32> = Trainer::new(1, 10).unwrap();
+        t.submit(1, 1, Box::new(move || Ok(own())))
+            .unwrap()
+            .unwrap();
+        let nice = t.wait().unwrap().unwrap().result.unwrap();
+        assert!(nice >= 10, "trainer job at nice {nice}");
+        assert_eq!(own(), caller, "the calling thread keeps its priority");
+        let mut t: Trainer<i32> = Trainer::new(1, 0).unwrap();
+        t.submit(1, 1, Box::new(move || Ok(own())))
+            .unwrap()
+            .unwrap();
+        assert_eq!(t.wait().unwrap().unwrap().result.unwrap(), caller);
     }
 }

@@ -52,7 +52,7 @@ impl Training {
             model: None,
             model_version: 0,
             model_n_samples: 0,
-            trainer: Trainer::new(params.trainer_threads as usize)?,
+            trainer: Trainer::new(params.trainer_threads as usize, params.trainer_nice as i32)?,
             pending: None,
             refit_ready: None,
             last_trigger_stamp_ns: None,

@@ -70,6 +70,7 @@ slipmap:
     deterministic_training: false
     train_latency_s: 1.0
     trainer_threads: 1
+    trainer_nice: 10
     # outputs
     stop_slip_pct: 60.0
     min_speed_pct: 10.0

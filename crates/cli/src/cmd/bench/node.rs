@@ -63,6 +63,10 @@ pub struct Args {
     /// Also run the resource-limited writer without the subscriber gate.
     #[arg(long)]
     limits_only: bool,
+    /// With --live: busy threads (CPU hogs) run by the bench during the middle third of the run,
+    /// to measure the node under load (0: none).
+    #[arg(long, default_value_t = 0)]
+    hog: usize,
 }
 
 fn run_one(dds: &DdsConfig, a: &Args, which: BenchWriter, seconds: f64) -> anyhow::Result<f64> {
@@ -272,6 +276,11 @@ fn run_live(bag: &Path, a: &Args) -> anyhow::Result<()> {
     let mut medians: Vec<f64> = Vec::new();
     let mut next_row = 0.0f64;
     let mut prev_cpu: Option<(u64, u64)> = None; // (ticks, frames)
+                                                 // --hog: busy threads from a third to two thirds of the run; the node's latency figures (over
+                                                 // its last 500 costmaps) as they stand at the end of each phase: before, under load, after
+    let hog_window_s = (seconds / 3.0, 2.0 * seconds / 3.0);
+    let mut hog: Option<Hog> = None;
+    let mut phase_latency: [Option<(f64, f64)>; 3] = [None; 3]; // (median, p99) ms
     let mut warm_cpu: Option<(u64, u64)> = None;
     let get = |d: &BTreeMap<String, String>, k: &str| d.get(k).and_then(|v| v.parse::<f64>().ok());
     loop {
@@ -289,6 +298,25 @@ fn run_live(bag: &Path, a: &Args) -> anyhow::Result<()> {
             }
             if let Some(m) = get(&diag, "costmap_latency_median_ms").filter(|m| *m > 0.0) {
                 medians.push(m);
+            }
+        }
+        if a.hog > 0 {
+            let phase = usize::from(t_s >= hog_window_s.0) + usize::from(t_s >= hog_window_s.1);
+            if phase == 1 && hog.is_none() {
+                println!("# {t_s:.1} s: {} busy threads start", a.hog);
+                hog = Some(Hog::start(a.hog));
+            }
+            if phase == 2 {
+                if let Some(h) = hog.take() {
+                    h.stop();
+                    println!("# {t_s:.1} s: busy threads stop");
+                }
+            }
+            if let (Some(m), Some(p)) = (
+                get(&diag, "costmap_latency_median_ms"),
+                get(&diag, "costmap_latency_p99_ms"),
+            ) {
+                phase_latency[phase] = Some((m, p));
             }
         }
         if t_s >= next_row || t_s >= seconds {
@@ -389,6 +417,22 @@ fn run_live(bag: &Path, a: &Args) -> anyhow::Result<()> {
         verdict(lat_median <= 100.0),
         lat_median / 100.0
     );
+    if a.hog > 0 {
+        let f = |p: Option<(f64, f64)>| {
+            p.map_or("-".to_string(), |(m, q)| {
+                format!("median {m:.2} ms, p99 {q:.2} ms")
+            })
+        };
+        println!(
+            "# under load: {} busy threads from {:.0} to {:.0} s; node latency over its last 500 costmaps at the end of each phase: before {}; under load {}; after {}",
+            a.hog,
+            hog_window_s.0,
+            hog_window_s.1,
+            f(phase_latency[0]),
+            f(phase_latency[1]),
+            f(phase_latency[2])
+        );
+    }
     println!(
         "# node RSS: {:.1} MB after {skip:.0} s warm-up, {:.1} MB at the end, max {:.1} MB, slope {slope:.2} kB/s ({:.1} MB/h)",
         after_warmup as f64 / 1024.0,
@@ -422,6 +466,44 @@ fn load_average() -> String {
     std::fs::read_to_string("/proc/loadavg")
         .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
         .unwrap_or_else(|_| "?".into())
+}
+
+/// CPU hogs: threads that spin until stopped.
+struct Hog {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Hog {
+    /// Starts `n` spinning threads.
+    fn start(n: usize) -> Self {
+        use std::sync::atomic::Ordering;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let threads = (0..n)
+            .map(|i| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    let mut x = i as u64 + 1;
+                    while !stop.load(Ordering::Relaxed) {
+                        for _ in 0..10_000 {
+                            x = std::hint::black_box(
+                                x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                            );
+                        }
+                    }
+                })
+            })
+            .collect();
+        Hog { stop, threads }
+    }
+
+    /// Stops the threads and waits for them.
+    fn stop(self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads {
+            let _ = t.join();
+        }
+    }
 }
 
 /// A child process killed (SIGKILL) and reaped when dropped.
