@@ -14,8 +14,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use slipmap_msgs::diagnostic_msgs::DiagnosticArray;
-use slipmap_node::dds::{qos_reliable, start_node, DdsConfig};
-use slipmap_node::ros2_client::{MessageTypeName, Name, NodeOptions};
+use slipmap_node::dds::qos_reliable;
 
 const DOMAIN: u16 = 72;
 
@@ -91,28 +90,8 @@ fn cyclonedds_peer_receives_model_and_costmap_and_sends_odometry() {
     ]);
 
     // Our own ros2-client participant reads the node's /diagnostics.
-    let dds = DdsConfig {
-        domain_id: DOMAIN,
-        localhost_only: true,
-    };
-    let ctx = dds.context().unwrap();
-    let mut me = start_node(
-        &ctx,
-        "/",
-        "interop_cyclone_test",
-        NodeOptions::new().enable_rosout(false),
-    )
-    .unwrap();
-    let diag_t = me
-        .create_topic(
-            &Name::parse("/diagnostics").unwrap(),
-            MessageTypeName::new("diagnostic_msgs", "DiagnosticArray"),
-            &qos_reliable(10),
-        )
-        .unwrap();
-    let diags = me
-        .create_subscription::<DiagnosticArray>(&diag_t, Some(qos_reliable(10)))
-        .unwrap();
+    let mut me = common::test_node(DOMAIN, "interop_cyclone_test");
+    let diags = me.subscribe::<DiagnosticArray>("/diagnostics", qos_reliable(10));
     let read_counts = |vo: &mut u64, decode_errors: &mut u64| {
         while let Ok(Some((d, _))) = diags.take() {
             for kv in d.status.iter().flat_map(|s| s.values.iter()) {

@@ -18,38 +18,17 @@ mod common;
 mod mutate;
 
 use std::collections::BTreeSet;
-use std::path::Path;
 use std::time::{Duration, Instant};
 
 use slipmap_msgs::nav_msgs::OccupancyGrid;
-use slipmap_node::dds::{qos_latched, start_node, DdsConfig};
-use slipmap_node::ros2_client::{self, MessageTypeName, Name, NodeOptions};
+use slipmap_node::dds::qos_latched;
+use slipmap_node::ros2_client;
 
 const DOMAIN: u16 = 75;
 const DEFAULT_KILLS: usize = 3;
 
 fn slipmap(args: &[&str]) -> common::Proc {
     common::spawn_slipmap(DOMAIN, "error,rustdds=off,ros2_client=off", args)
-}
-
-/// Sample ids of the data directory's log, read as the pipeline reloads it.
-fn logged_ids(data_dir: &Path) -> Vec<u64> {
-    let Ok(rd) = std::fs::read_dir(data_dir.join("samples")) else {
-        return Vec::new();
-    };
-    let mut files: Vec<_> = rd.map(|e| e.unwrap().path()).collect();
-    files.sort();
-    files
-        .iter()
-        .filter_map(|f| slipmap_pipeline::persist::read_sample_file(f).ok())
-        .flat_map(|(s, _)| s.into_iter().map(|s| s.sample_id))
-        .collect()
-}
-
-fn latest_model_version(data_dir: &Path) -> Option<u32> {
-    slipmap_pipeline::persist::latest_model_version(data_dir)
-        .ok()
-        .flatten()
 }
 
 /// Time until the next costmap arrives (from the call), if within `limit`.
@@ -90,35 +69,14 @@ fn sigkill_at_random_points_loses_no_logged_sample() {
         "-p",
         "retrain_every_samples:=3",
     ];
-    let ctx = DdsConfig {
-        domain_id: DOMAIN,
-        localhost_only: true,
-    }
-    .context()
-    .unwrap();
-    let mut me = start_node(
-        &ctx,
-        "/",
-        "kill_restarts_test",
-        NodeOptions::new().enable_rosout(false),
-    )
-    .unwrap();
-    let cm_t = me
-        .create_topic(
-            &Name::parse("/slipmap/costmap").unwrap(),
-            MessageTypeName::new("nav_msgs", "OccupancyGrid"),
-            &qos_latched(),
-        )
-        .unwrap();
-    let costmaps = me
-        .create_subscription::<OccupancyGrid>(&cm_t, Some(qos_latched()))
-        .unwrap();
+    let mut me = common::test_node(DOMAIN, "kill_restarts_test");
+    let costmaps = me.subscribe::<OccupancyGrid>("/slipmap/costmap", qos_latched());
     let mut rng = mutate::Rng::new(0x6b11);
     let mut logged: BTreeSet<u64> = BTreeSet::new();
     let mut delays_s = Vec::new();
     // Checks the log after a kill: nothing logged before is lost, nothing is duplicated.
     let check = |logged: &mut BTreeSet<u64>, kill: usize, when: Duration| {
-        let ids = logged_ids(&data);
+        let ids = common::logged_ids(&data);
         let set: BTreeSet<u64> = ids.iter().copied().collect();
         assert_eq!(set.len(), ids.len(), "kill {kill}: duplicate sample ids");
         let lost: Vec<_> = logged.difference(&set).collect();
@@ -128,7 +86,7 @@ fn sigkill_at_random_points_loses_no_logged_sample() {
             when.as_secs_f64(),
             ids.len(),
             ids.len() - logged.len(),
-            latest_model_version(&data)
+            common::latest_model_version(&data)
         );
         *logged = set;
     };

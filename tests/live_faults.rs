@@ -18,13 +18,13 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use slipmap_bag::{BagReader, BagWriter, QosProfile, RawMessage, WriterOptions};
+use slipmap_bag::{BagReader, BagWriter, RawMessage};
 use slipmap_msgs::builtin_interfaces::Time;
 use slipmap_msgs::diagnostic_msgs::DiagnosticArray;
 use slipmap_msgs::nav_msgs::{OccupancyGrid, Odometry};
 use slipmap_msgs::sensor_msgs::{CameraInfo, Image, Imu};
-use slipmap_node::dds::{qos_latched, qos_reliable, start_node, DdsConfig};
-use slipmap_node::ros2_client::{self, MessageTypeName, Name, NodeOptions};
+use slipmap_node::dds::{qos_latched, qos_reliable};
+use slipmap_node::ros2_client;
 
 const DOMAIN: u16 = 76;
 const S: u64 = 1_000_000_000;
@@ -92,18 +92,8 @@ fn write_faulty_bags(
     let paths = ["run_a.mcap", "run_b.mcap", "all.mcap"].map(|n| dir.join(n));
     let mut writers: Vec<BagWriter> = paths
         .iter()
-        .map(|p| BagWriter::create(p, WriterOptions::default()).unwrap())
+        .map(|p| common::bag_writer_for(p, messages))
         .collect();
-    for w in &mut writers {
-        let mut seen = std::collections::BTreeSet::new();
-        for m in messages {
-            if seen.insert(m.topic.clone()) {
-                let schema = slipmap_msgs::schema_text_for(&m.type_name).unwrap_or_default();
-                w.add_topic_raw(&m.topic, &m.type_name, schema, QosProfile::default())
-                    .unwrap();
-            }
-        }
-    }
     let mut inj = Injected::default();
     let mut per_topic: BTreeMap<String, u64> = BTreeMap::new();
     let (mut lone_future, mut lone_past, mut burst_done) = (false, false, false);
@@ -305,38 +295,12 @@ fn a_faulty_live_stream_is_counted_and_survived() {
         ],
         &log,
     );
-    let dds = DdsConfig {
-        domain_id: DOMAIN,
-        localhost_only: true,
-    };
-    let ctx = dds.context().unwrap();
-    let mut me = start_node(
-        &ctx,
-        "/",
-        "live_faults_test",
-        NodeOptions::new().enable_rosout(false),
-    )
-    .unwrap();
-    let topic = |n: &str, t: &str, qos: &ros2_client::QosProfile| {
-        let (pkg, ty) = t.split_once('/').unwrap();
-        me.create_topic(&Name::parse(n).unwrap(), MessageTypeName::new(pkg, ty), qos)
-            .unwrap()
-    };
-    let cm_t = topic("/slipmap/costmap", "nav_msgs/OccupancyGrid", &qos_latched());
-    let diag_t = topic(
-        "/diagnostics",
-        "diagnostic_msgs/DiagnosticArray",
-        &qos_reliable(10),
+    let mut me = common::test_node(DOMAIN, "live_faults_test");
+    let costmaps = me.subscribe::<OccupancyGrid>(
+        "/slipmap/costmap",
+        qos_latched().history(ros2_client::qos::History::KeepLast { depth: 400 }),
     );
-    let costmaps = me
-        .create_subscription::<OccupancyGrid>(
-            &cm_t,
-            Some(qos_latched().history(ros2_client::qos::History::KeepLast { depth: 400 })),
-        )
-        .unwrap();
-    let diags = me
-        .create_subscription::<DiagnosticArray>(&diag_t, Some(qos_reliable(10)))
-        .unwrap();
+    let diags = me.subscribe::<DiagnosticArray>("/diagnostics", qos_reliable(10));
 
     let mut grids: Vec<OccupancyGrid> = Vec::new();
     let mut diag: BTreeMap<String, String> = BTreeMap::new();

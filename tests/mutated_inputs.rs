@@ -15,7 +15,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{shared_data, simulate, slipmap_bin, workspace_root};
-use slipmap_bag::{BagReader, BagWriter, QosProfile, RawMessage, WriterOptions};
+use slipmap_bag::{BagReader, RawMessage};
 
 const DEFAULT_MUTANTS: usize = 6;
 /// A mutated 20 s tiny bag (one model trained) replays in about 2 s; a hang is far beyond this.
@@ -136,12 +136,7 @@ fn mutated_bags_replay_or_fail_with_a_clear_error() {
 /// Writes a bag of `messages` with some payloads mutated (about one non-image message in 8, one
 /// image in 100), some dropped or repeated, and some stamped up to 2 s back (out of order).
 fn mutated_messages(messages: &[RawMessage], path: &std::path::Path, rng: &mut mutate::Rng) {
-    let mut w = BagWriter::create(path, WriterOptions::default()).expect("mutant bag");
-    for m in messages {
-        let schema = slipmap_msgs::schema_text_for(&m.type_name).unwrap_or_default();
-        w.add_topic_raw(&m.topic, &m.type_name, schema, QosProfile::default())
-            .expect("topic");
-    }
+    let mut w = common::bag_writer_for(path, messages);
     let image = |m: &RawMessage| m.type_name.contains("Image");
     for m in messages {
         let roll = rng.below(1000);

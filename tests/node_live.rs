@@ -19,11 +19,9 @@ use slipmap_msgs::std_srvs::{
     SetBool_Request, SetBool_Response, Trigger_Request, Trigger_Response,
 };
 use slipmap_node::anymsg::AnyMsg;
-use slipmap_node::dds::{qos_latched, qos_reliable, start_node, DdsConfig};
+use slipmap_node::dds::{qos_latched, qos_reliable};
 use slipmap_node::play::loop_shift_ns;
-use slipmap_node::ros2_client::{
-    self, MessageTypeName, Name, NodeOptions, ServiceMapping, ServiceTypeName,
-};
+use slipmap_node::ros2_client::{self, Name, ServiceMapping, ServiceTypeName};
 
 const DOMAIN: u16 = 71;
 
@@ -182,42 +180,17 @@ fn mock_publisher_node_costmap_and_services() {
         "retrain_every_samples:=4",
     ]);
 
-    let dds = DdsConfig {
-        domain_id: DOMAIN,
-        localhost_only: true,
-    };
-    let ctx = dds.context().unwrap();
-    let mut me = start_node(
-        &ctx,
-        "/",
-        "node_live_test",
-        NodeOptions::new().enable_rosout(false),
-    )
-    .unwrap();
-    let topic = |n: &str, t: &str, qos: &ros2_client::QosProfile| {
-        let (pkg, ty) = t.split_once('/').unwrap();
-        me.create_topic(&Name::parse(n).unwrap(), MessageTypeName::new(pkg, ty), qos)
-            .unwrap()
-    };
-    let cm_t = topic("/slipmap/costmap", "nav_msgs/OccupancyGrid", &qos_latched());
-    let diag_t = topic(
-        "/diagnostics",
-        "diagnostic_msgs/DiagnosticArray",
-        &qos_reliable(10),
-    );
+    let mut me = common::test_node(DOMAIN, "node_live_test");
     // A deeper reader history than the writer's depth 1, so no costmap is overwritten unread.
-    let costmaps = me
-        .create_subscription::<OccupancyGrid>(
-            &cm_t,
-            Some(qos_latched().history(ros2_client::qos::History::KeepLast { depth: 200 })),
-        )
-        .unwrap();
-    let diags = me
-        .create_subscription::<DiagnosticArray>(&diag_t, Some(qos_reliable(10)))
-        .unwrap();
+    let costmaps = me.subscribe::<OccupancyGrid>(
+        "/slipmap/costmap",
+        qos_latched().history(ros2_client::qos::History::KeepLast { depth: 200 }),
+    );
+    let diags = me.subscribe::<DiagnosticArray>("/diagnostics", qos_reliable(10));
     let q = qos_reliable(10);
     let trigger = ServiceTypeName::new("std_srvs", "Trigger");
     let save = me
+        .node
         .create_client::<Trigger_Request, Trigger_Response>(
             ServiceMapping::Enhanced,
             &Name::parse("/slipmap/save_model").unwrap(),
@@ -227,6 +200,7 @@ fn mock_publisher_node_costmap_and_services() {
         )
         .unwrap();
     let pause = me
+        .node
         .create_client::<SetBool_Request, SetBool_Response>(
             ServiceMapping::Enhanced,
             &Name::parse("/slipmap/pause_training").unwrap(),

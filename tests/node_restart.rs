@@ -17,8 +17,7 @@ use std::time::{Duration, Instant};
 
 use slipmap_msgs::diagnostic_msgs::DiagnosticArray;
 use slipmap_msgs::slipmap_msgs::TerrainModel;
-use slipmap_node::dds::{qos_latched, qos_reliable, start_node, DdsConfig};
-use slipmap_node::ros2_client::{self, MessageTypeName, Name, NodeOptions};
+use slipmap_node::dds::{qos_latched, qos_reliable};
 
 const DOMAIN: u16 = 73;
 /// Domain of the SIGTERM test (runs in parallel with the SIGKILL test).
@@ -41,26 +40,6 @@ fn training_node_args(data_dir: &str) -> [&str; 8] {
         "-p",
         "retrain_every_samples:=5",
     ]
-}
-
-/// Sample ids in the data directory's sample log, read the way the pipeline reloads it
-/// (complete records only; a truncated tail is ignored).
-fn logged_ids(data_dir: &Path) -> Vec<u64> {
-    let Ok(rd) = std::fs::read_dir(data_dir.join("samples")) else {
-        return Vec::new();
-    };
-    let mut files: Vec<PathBuf> = rd
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .collect();
-    files.sort();
-    let mut ids = Vec::new();
-    for f in files {
-        if let Ok((samples, _complete)) = slipmap_pipeline::persist::read_sample_file(&f) {
-            ids.extend(samples.iter().map(|s| s.sample_id));
-        }
-    }
-    ids
 }
 
 /// Per sample-log segment: (samples, complete), oldest first.
@@ -87,18 +66,12 @@ fn wait_for_samples_and_model(data: &Path) -> Vec<u64> {
     let mut ids = Vec::new();
     while t0.elapsed() < Duration::from_secs(35) {
         std::thread::sleep(Duration::from_millis(100));
-        ids = logged_ids(data);
-        if ids.len() >= 6 && latest_model_version(data).is_some() {
+        ids = common::logged_ids(data);
+        if ids.len() >= 6 && common::latest_model_version(data).is_some() {
             break;
         }
     }
     ids
-}
-
-fn latest_model_version(data_dir: &Path) -> Option<u32> {
-    slipmap_pipeline::persist::latest_model_version(data_dir)
-        .ok()
-        .flatten()
 }
 
 #[test]
@@ -117,7 +90,7 @@ fn sigkilled_node_restarts_with_every_sample_and_the_model() {
     // Run until samples are logged and a model snapshot is written.
     let t0 = Instant::now();
     let before = wait_for_samples_and_model(&data);
-    let model_before = latest_model_version(&data);
+    let model_before = common::latest_model_version(&data);
     eprintln!(
         "{} samples logged, model {model_before:?} after {:?}",
         before.len(),
@@ -133,7 +106,7 @@ fn sigkilled_node_restarts_with_every_sample_and_the_model() {
     );
     let model_before = model_before.expect("a model was trained before the kill");
 
-    let after = logged_ids(&data);
+    let after = common::logged_ids(&data);
     let after_set: BTreeSet<u64> = after.iter().copied().collect();
     assert_eq!(
         after_set.len(),
@@ -145,39 +118,9 @@ fn sigkilled_node_restarts_with_every_sample_and_the_model() {
     }
 
     // Restart on the same data directory; listen to its status and latched model.
-    let dds = DdsConfig {
-        domain_id: DOMAIN,
-        localhost_only: true,
-    };
-    let ctx = dds.context().unwrap();
-    let mut me = start_node(
-        &ctx,
-        "/",
-        "node_restart_test",
-        NodeOptions::new().enable_rosout(false),
-    )
-    .unwrap();
-    let topic = |n: &str, t: &str, qos: &ros2_client::QosProfile| {
-        let (pkg, ty) = t.split_once('/').unwrap();
-        me.create_topic(&Name::parse(n).unwrap(), MessageTypeName::new(pkg, ty), qos)
-            .unwrap()
-    };
-    let model_t = topic(
-        "/slipmap/model",
-        "slipmap_msgs/TerrainModel",
-        &qos_latched(),
-    );
-    let diag_t = topic(
-        "/diagnostics",
-        "diagnostic_msgs/DiagnosticArray",
-        &qos_reliable(10),
-    );
-    let models = me
-        .create_subscription::<TerrainModel>(&model_t, Some(qos_latched()))
-        .unwrap();
-    let diags = me
-        .create_subscription::<DiagnosticArray>(&diag_t, Some(qos_reliable(10)))
-        .unwrap();
+    let mut me = common::test_node(DOMAIN, "node_restart_test");
+    let models = me.subscribe::<TerrainModel>("/slipmap/model", qos_latched());
+    let diags = me.subscribe::<DiagnosticArray>("/diagnostics", qos_reliable(10));
     let t1 = Instant::now();
     let _node2 = slipmap(&node_args);
     let (mut model, mut status) = (None, None);
@@ -239,7 +182,10 @@ fn sigterm_saves_the_model_closes_the_log_and_exits_0() {
     );
     let before = wait_for_samples_and_model(&data);
     assert!(before.len() >= 6, "samples logged: {}", before.len());
-    assert!(latest_model_version(&data).is_some(), "no model trained");
+    assert!(
+        common::latest_model_version(&data).is_some(),
+        "no model trained"
+    );
     // While running, the open segment has no MCAP summary yet: it reads as cut.
     let open = segments(&data);
     assert!(
@@ -260,7 +206,7 @@ fn sigterm_saves_the_model_closes_the_log_and_exits_0() {
     for (f, _, complete) in &segs {
         assert!(complete, "{} not closed cleanly:\n{text}", f.display());
     }
-    let after = logged_ids(&data);
+    let after = common::logged_ids(&data);
     for id in &before {
         assert!(after.contains(id), "sample {id} lost by the shutdown");
     }
@@ -269,7 +215,7 @@ fn sigterm_saves_the_model_closes_the_log_and_exits_0() {
         .find(|l| l.contains("shutdown:"))
         .unwrap_or_else(|| panic!("no shutdown line in the node log:\n{text}"));
     eprintln!("{line}");
-    let version = latest_model_version(&data).unwrap();
+    let version = common::latest_model_version(&data).unwrap();
     assert!(
         line.contains(&format!("model v{version} saved to")),
         "newest snapshot v{version}, log: {line}"

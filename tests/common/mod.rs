@@ -176,3 +176,104 @@ pub fn replay_defaults(bag: &std::path::Path, out: &std::path::Path) -> serde_js
     let report = std::fs::read_to_string(out.join("report.json")).expect("report.json");
     serde_json::from_str(&report).expect("report.json is JSON")
 }
+
+/// The test's own ros2-client participant and node on ROS domain `domain`, loopback only.
+pub struct TestNode {
+    /// The node (create subscriptions and service clients on it).
+    pub node: slipmap_node::ros2_client::Node,
+    _context: slipmap_node::ros2_client::Context,
+}
+
+/// Starts node `name` (no rosout) on ROS domain `domain`, loopback only.
+pub fn test_node(domain: u16, name: &str) -> TestNode {
+    let context = slipmap_node::dds::DdsConfig {
+        domain_id: domain,
+        localhost_only: true,
+    }
+    .context()
+    .unwrap_or_else(|e| panic!("DDS context on domain {domain}: {e}"));
+    let node = slipmap_node::dds::start_node(
+        &context,
+        "/",
+        name,
+        slipmap_node::ros2_client::NodeOptions::new().enable_rosout(false),
+    )
+    .unwrap_or_else(|e| panic!("test node {name}: {e}"));
+    TestNode {
+        node,
+        _context: context,
+    }
+}
+
+impl TestNode {
+    /// A subscription to `topic` of message type `T` with `qos` (also the topic's QoS).
+    pub fn subscribe<T>(
+        &mut self,
+        topic: &str,
+        qos: slipmap_node::ros2_client::QosProfile,
+    ) -> slipmap_node::ros2_client::Subscription<T>
+    where
+        T: slipmap_msgs::RosMessage + serde::de::DeserializeOwned + 'static,
+    {
+        let t = self
+            .node
+            .create_topic(
+                &slipmap_node::dds::ros_name(topic)
+                    .unwrap_or_else(|e| panic!("topic name {topic}: {e}")),
+                slipmap_node::dds::message_type_name(T::TYPE_NAME)
+                    .unwrap_or_else(|e| panic!("type name {}: {e}", T::TYPE_NAME)),
+                &qos,
+            )
+            .unwrap_or_else(|e| panic!("topic {topic}: {e:?}"));
+        self.node
+            .create_subscription::<T>(&t, Some(qos))
+            .unwrap_or_else(|e| panic!("subscription to {topic}: {e:?}"))
+    }
+}
+
+/// Sample ids in a data directory's sample log, read the way the pipeline reloads it (complete
+/// records only; a truncated tail is ignored); empty when there is no log.
+pub fn logged_ids(data_dir: &std::path::Path) -> Vec<u64> {
+    let Ok(rd) = std::fs::read_dir(data_dir.join("samples")) else {
+        return Vec::new();
+    };
+    let mut files: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    files.sort();
+    files
+        .iter()
+        .filter_map(|f| slipmap_pipeline::persist::read_sample_file(f).ok())
+        .flat_map(|(s, _)| s.into_iter().map(|s| s.sample_id))
+        .collect()
+}
+
+/// Version of the newest model snapshot in a data directory, if any.
+pub fn latest_model_version(data_dir: &std::path::Path) -> Option<u32> {
+    slipmap_pipeline::persist::latest_model_version(data_dir)
+        .ok()
+        .flatten()
+}
+
+/// A bag writer at `path` (default options) with every topic of `messages` registered under its
+/// type and schema, ready for `write_raw` of (possibly altered) copies of them.
+pub fn bag_writer_for(
+    path: &std::path::Path,
+    messages: &[slipmap_bag::RawMessage],
+) -> slipmap_bag::BagWriter {
+    let mut w = slipmap_bag::BagWriter::create(path, slipmap_bag::WriterOptions::default())
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    for m in messages {
+        // add_topic_raw accepts a topic already added with the same type
+        let schema = slipmap_msgs::schema_text_for(&m.type_name).unwrap_or_default();
+        w.add_topic_raw(
+            &m.topic,
+            &m.type_name,
+            schema,
+            slipmap_bag::QosProfile::default(),
+        )
+        .unwrap_or_else(|e| panic!("topic {}: {e}", m.topic));
+    }
+    w
+}

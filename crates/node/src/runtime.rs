@@ -492,7 +492,6 @@ pub fn run(cfg: NodeConfig, stop: Arc<AtomicBool>) -> Result<()> {
                             first_image_at.get_or_insert(arrived);
                         }
                         let stamp_ns = input_clock.time_for(inlet_index, input.header_stamp_ns());
-                        counters.lone_stamp_jumps = input_clock.unconfirmed_jumps();
                         for out in pipeline.handle(input, stamp_ns) {
                             if matches!(out.message, OutputMsg::Costmap(_)) {
                                 counters.costmaps += 1;
@@ -553,6 +552,7 @@ pub fn run(cfg: NodeConfig, stop: Arc<AtomicBool>) -> Result<()> {
             counters.latency_median_ms = quantile(&sorted, 0.5);
             counters.latency_p99_ms = quantile(&sorted, 0.99);
             counters.latency_max_ms = quantile(&sorted, 1.0);
+            counters.lone_stamp_jumps = input_clock.unconfirmed_jumps();
             for i in &inlets {
                 counters.received.insert(i.topic.clone(), i.received);
                 counters

@@ -306,10 +306,8 @@ fn buffer<T>(
             return false;
         }
     };
-    let healed = buf.healed();
     match buf.push(stamp_ns, v) {
-        Ok(()) => {
-            let outliers = buf.healed() - healed;
+        Ok(outliers) => {
             if outliers > 0 {
                 tracing::warn!(
                     stamp_ns,

@@ -374,10 +374,7 @@ pub fn write_model_snapshot(data_dir: &Path, version: u32, json: &str) -> Result
 
 /// Version of the newest model snapshot file, if any (its text is not read).
 pub fn latest_model_version(data_dir: &Path) -> Result<Option<u32>> {
-    let files = numbered(&data_dir.join("models"), "model-", ".json")?;
-    Ok(files
-        .last()
-        .map(|(n, _)| (*n).min(u64::from(u32::MAX)) as u32))
+    Ok(model_snapshots(data_dir)?.last().map(|(v, _)| *v))
 }
 
 /// The model snapshot files (version, path), oldest first; their text is not read.

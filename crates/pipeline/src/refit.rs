@@ -299,10 +299,7 @@ impl TextonRefit {
             self.max_version = m.entries.iter().map(|e| e.version).max().unwrap_or(0);
         }
         let (loaded, models_from) = match load_featurizer(data_dir, model) {
-            Ok(Some(l)) => {
-                let from = l.models_from;
-                (Some((l.entry, l.featurizer)), from)
-            }
+            Ok(Some(l)) => (Some((l.entry, l.featurizer)), l.models_from),
             Ok(None) => (None, None),
             Err(e) => {
                 tracing::error!("texton featurizer not reloaded: {}", error_chain(&e));

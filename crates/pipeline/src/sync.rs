@@ -20,7 +20,6 @@ pub struct StampBuffer<T> {
     capacity: usize,
     items: VecDeque<(i64, T)>,
     refused_in_row: u32,
-    healed: u64,
 }
 
 /// Why a value was refused by a [`StampBuffer`].
@@ -42,13 +41,14 @@ impl<T> StampBuffer<T> {
             capacity: capacity.max(1),
             items: VecDeque::new(),
             refused_in_row: 0,
-            healed: 0,
         }
     }
 
     /// Appends a value; refuses stamps older than the newest (equal stamps replace it), except
     /// after [`HEAL_AFTER`] refusals in a row, when the newer values are dropped instead.
-    pub fn push(&mut self, stamp_ns: i64, value: T) -> Result<(), PushError> {
+    /// Returns how many newer values were dropped (0 but after such a run of refusals).
+    pub fn push(&mut self, stamp_ns: i64, value: T) -> Result<usize, PushError> {
+        let mut dropped = 0;
         if let Some((newest_ns, _)) = self.items.back() {
             let newest_ns = *newest_ns;
             if stamp_ns < newest_ns {
@@ -61,7 +61,7 @@ impl<T> StampBuffer<T> {
                 }
                 while self.items.back().is_some_and(|(s, _)| *s > stamp_ns) {
                     self.items.pop_back();
-                    self.healed += 1;
+                    dropped += 1;
                 }
             }
         }
@@ -73,12 +73,7 @@ impl<T> StampBuffer<T> {
         while self.items.len() > self.capacity {
             self.items.pop_front();
         }
-        Ok(())
-    }
-
-    /// Values dropped so far because [`HEAL_AFTER`] later pushes in a row were older.
-    pub fn healed(&self) -> u64 {
-        self.healed
+        Ok(dropped)
     }
 
     /// Number of buffered values.
@@ -194,9 +189,7 @@ mod tests {
         for s in [40, 50, 60] {
             assert!(b.push(s, s).is_err());
         }
-        assert_eq!(b.healed(), 0);
-        b.push(70, 70).unwrap();
-        assert_eq!(b.healed(), 1);
+        assert_eq!(b.push(70, 70), Ok(1));
         assert_eq!(
             b.iter().map(|(s, _)| s).collect::<Vec<_>>(),
             vec![10, 20, 30, 70]
@@ -206,8 +199,7 @@ mod tests {
         b.push(80, 80).unwrap();
         assert!(b.push(75, 75).is_err());
         assert!(b.push(76, 76).is_err());
-        b.push(90, 90).unwrap();
-        assert_eq!(b.healed(), 1);
+        assert_eq!(b.push(90, 90), Ok(0));
         assert_eq!(b.newest(), Some((90, &90)));
     }
 

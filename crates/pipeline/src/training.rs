@@ -111,10 +111,11 @@ impl Training {
     ) -> Result<u32> {
         let files = persist::model_snapshots(data_dir)?;
         let mut last_err = None;
-        for (version, path) in files.into_iter().rev() {
-            if below.is_some_and(|b| version >= b) {
-                continue;
-            }
+        let eligible = files
+            .into_iter()
+            .rev()
+            .filter(|(version, _)| below.is_none_or(|b| *version < b));
+        for (version, path) in eligible {
             let parsed = persist::read_model_snapshot(&path).and_then(|text| {
                 parse_snapshot(&text).map_err(|source| PipelineError::Snapshot {
                     path: path.display().to_string(),
