@@ -124,7 +124,8 @@ pub fn reference_footprint(
 pub struct Lattice {
     /// Lattice size and ranges.
     pub params: RectifyParams,
-    /// Least ground footprint of a sample (usually [`reference_footprint`] at `ref_range_m`).
+    /// Reference ground footprint (usually [`reference_footprint`] at `ref_range_m`): every
+    /// sample is smoothed as one pixel of this footprint, box and pixel together.
     pub footprint: GroundFootprint,
 }
 
@@ -152,10 +153,30 @@ impl RectifiedCell {
     }
 }
 
+/// Box length (lattice steps) along one lattice axis, for a reference footprint of `k_ref`
+/// steps where one step spans `px_per_step` image pixels. A pixel already averages the ground
+/// over its own footprint, so a sample's total smoothing is its box plus the pixel: as variances
+/// of box filters, `box^2 + pixel^2`. The box is sized so that the total is the same at every
+/// range, the one of a one-pixel box at the reference range (`2 k_ref^2`): about 1.4 `k_ref` near
+/// the camera, `k_ref` at the reference range; at least one lattice step.
+fn box_steps(k_ref: f64, px_per_step: f64) -> f64 {
+    let pixel_steps = if px_per_step > 1e-9 {
+        1.0 / px_per_step
+    } else {
+        f64::INFINITY
+    };
+    (2.0 * k_ref * k_ref - pixel_steps * pixel_steps)
+        .max(0.0)
+        .sqrt()
+        .max(1.0)
+}
+
 /// Rectifies `cell` on its fitted `plane` (levelled odom) as seen by the left camera with
-/// `odom_from_level_base` and `base_from_optical`; every sample is averaged over at least
-/// the lattice's footprint. `None` when the cell centre is outside `[min_range_m, max_range_m]`, behind the
-/// camera, or too little of it is in the image.
+/// `odom_from_level_base` and `base_from_optical`; every sample is averaged over a box that,
+/// with the pixel's own footprint, smooths the ground as a one-pixel box at the lattice's
+/// reference footprint does (box and pixel blur as box-filter variances that add). `None`
+/// when the cell centre is outside `[min_range_m, max_range_m]`, behind the camera, or too
+/// little of it is in the image.
 pub fn rectify_cell(
     grid: &CellGrid,
     cell: CellIdx,
@@ -197,9 +218,9 @@ pub fn rectify_cell(
     }
     let n = params.n_side;
     let s = grid.cell_m() / n as f64;
-    // Footprint in lattice steps along each axis (at least one step).
-    let k_lat = (footprint.lateral_m / s).max(1.0);
-    let k_lon = (footprint.longitudinal_m / s).max(1.0);
+    // Footprint in lattice steps along each axis.
+    let k_lat = footprint.lateral_m / s;
+    let k_lon = footprint.longitudinal_m / s;
     // Sample centres: row 0 nearest the camera, column 0 on the camera's left.
     let mut centres: Vec<Option<Point2<f64>>> = Vec::with_capacity(n * n);
     for row in 0..n {
@@ -228,8 +249,9 @@ pub fn rectify_cell(
         for col in 0..n {
             let bx = (|| {
                 let p = centres[row * n + col]?;
-                let d_lon = step(row, col, true)? * k_lon;
-                let d_lat = step(row, col, false)? * k_lat;
+                let (s_lon, s_lat) = (step(row, col, true)?, step(row, col, false)?);
+                let d_lon = s_lon * box_steps(k_lon, s_lon.norm());
+                let d_lat = s_lat * box_steps(k_lat, s_lat.norm());
                 // half extents of the footprint parallelogram's bounding box, at least 1/2 px
                 let hu = (0.5 * (d_lon.x.abs() + d_lat.x.abs())).max(0.5);
                 let hv = (0.5 * (d_lon.y.abs() + d_lat.y.abs())).max(0.5);

@@ -55,18 +55,30 @@ pub struct TerrainClass {
 pub struct SlipTrend {
     /// Curve coefficients (one per basis function, then the constant; slip in %).
     pub theta: Vec<f64>,
-    /// Slopes (deg, [min, max]) of all training samples: the trend is read inside this range.
+    /// Slopes (deg, [min, max]) of all training samples: the trend curve is read inside this
+    /// range.
     pub slope_range_deg: [f64; 2],
+    /// Mean rate (slip % per deg, >= 0) of all training samples: the least-squares line's
+    /// gradient, floored at 0. Beyond `slope_range_deg` the trend goes on at this rate (0 in
+    /// models saved before it existed: held flat there).
+    #[serde(default)]
+    pub rate_pct_per_deg: f64,
 }
 
 impl SlipTrend {
-    /// Change of the trend's slip (%) from `from_deg` to `to_deg` (both read inside the trend's
-    /// range), kept only in the direction slip goes on real ground: up as a climb steepens,
-    /// down as a descent steepens. A trend that falls uphill or rises downhill is usually the
-    /// fitted curve's edge swinging, so the class's curve is held flat there (0).
+    /// Change of the trend's slip (%) from `from_deg` to `to_deg`, kept only in the direction
+    /// slip goes on real ground: up as a climb steepens, down as a descent steepens. Inside the
+    /// trend's range it is the trend curve; beyond it, the curve's edge value plus the mean rate
+    /// times the distance (a curve fitted on few slopes is not read where it has no samples, and
+    /// slip keeps changing with slope there). A trend that falls uphill or rises downhill is
+    /// usually the fitted curve's edge swinging, so the class's curve is held flat there (0).
     pub fn rise_pct(&self, basis: &Basis, from_deg: f64, to_deg: f64) -> f64 {
         let [lo, hi] = self.slope_range_deg;
-        let at = |s: f64| basis.eval(s.clamp(lo, hi), &self.theta);
+        let rate = self.rate_pct_per_deg;
+        let at = |s: f64| {
+            let edge = s.clamp(lo, hi);
+            basis.eval(edge, &self.theta) + rate * (s - edge)
+        };
         let change = at(to_deg) - at(from_deg);
         if to_deg > from_deg {
             change.max(0.0)
@@ -82,6 +94,8 @@ impl SlipTrend {
             && lo.is_finite()
             && hi.is_finite()
             && lo <= hi
+            && self.rate_pct_per_deg.is_finite()
+            && self.rate_pct_per_deg >= 0.0
     }
 }
 
@@ -686,6 +700,7 @@ mod tests {
         let rising = SlipTrend {
             theta: vec![90.0, 0.0, 0.0, 0.0, 0.0, -30.0],
             slope_range_deg: [-9.0, 20.0],
+            rate_pct_per_deg: 0.0,
         };
         m.set_trend(Some(rising)).unwrap();
         let at = |m: &SlipModel, s: f64| m.slip_curve_pct(0, s);
@@ -699,10 +714,21 @@ mod tests {
             (at(&m, -20.0) + 23.0).abs() < 1e-9,
             "-8 - 3 x 5: falls downhill"
         );
+        // Beyond the trend's own slopes it goes on at its mean rate.
+        let mut rate = m.trend().cloned().unwrap();
+        rate.rate_pct_per_deg = 2.0;
+        m.set_trend(Some(rate)).unwrap();
+        assert!((at(&m, 25.0) - 62.0).abs() < 1e-9, "52 + 2 x 5");
+        assert!((at(&m, -20.0) + 45.0).abs() < 1e-9, "-23 - 2 x 11");
+        assert!(
+            (at(&m, 12.0) - 28.0).abs() < 1e-9,
+            "inside the trend: its curve"
+        );
         // A trend that falls uphill (rises downhill) is not followed: held.
         let falling = SlipTrend {
             theta: vec![-90.0, 0.0, 0.0, 0.0, 0.0, 30.0],
             slope_range_deg: [-10.0, 20.0],
+            rate_pct_per_deg: 0.0,
         };
         m.set_trend(Some(falling)).unwrap();
         assert!((at(&m, 12.0) - 16.0).abs() < 1e-9);
@@ -711,8 +737,15 @@ mod tests {
         let bad = SlipTrend {
             theta: vec![f64::NAN; 6],
             slope_range_deg: [-10.0, 20.0],
+            rate_pct_per_deg: 0.0,
         };
         assert!(m.set_trend(Some(bad)).is_err());
+        let negative_rate = SlipTrend {
+            theta: vec![0.0; 6],
+            slope_range_deg: [-10.0, 20.0],
+            rate_pct_per_deg: -1.0,
+        };
+        assert!(m.set_trend(Some(negative_rate)).is_err());
         assert!((at(&m, 12.0) - 16.0).abs() < 1e-9);
     }
 

@@ -155,22 +155,24 @@ fn rectified_cell_has_the_same_features_at_1_5_m_and_5_m() {
         let d_range = dist(&near, &far);
         let d_terrain = dist(&near, &other);
         println!("kind {kind}: near {near:.3?}\n        far  {far:.3?}\n        other {other:.3?}\n        |near-far| {d_range:.3} |near-other| {d_terrain:.3}");
-        // brightness within 0.02 grey (1/50 of the range) and the log-contrasts within 0.25
-        // (a factor 1.28): the residual is the camera's own pixel blur, which the reference
-        // footprint dominates but does not remove.
+        // brightness within 0.02 grey (1/50 of the range) and the log-contrasts within 0.08
+        // (a factor 1.08). The lattice boxes make up for the camera's own pixel blur (geometry
+        // `rectify`): with boxes of the bare reference footprint the contrasts at 5 m were
+        // 0.10-0.13 lower than at 1.5 m (|near - far| 0.18 and 0.11), now 0.01-0.04 (0.05, 0.04).
         assert!(
             (near[0] - far[0]).abs() < 0.02,
             "brightness {near:?} {far:?}"
         );
         for k in 1..4 {
             assert!(
-                (near[k] - far[k]).abs() < 0.25,
+                (near[k] - far[k]).abs() < 0.08,
                 "feature {k} differs with range: {near:?} vs {far:?}"
             );
         }
-        // and a different terrain is several times farther away than the same one at 5 m
+        // and a different terrain is many times farther away than the same one at 5 m (35 x;
+        // 10 x without the pixel blur made up)
         assert!(
-            d_terrain > 3.0 * d_range,
+            d_terrain > 20.0 * d_range,
             "range change {d_range:.3} vs terrain change {d_terrain:.3}"
         );
     }

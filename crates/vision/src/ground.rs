@@ -370,11 +370,17 @@ pub fn ground_features(patch: &GroundPatch, colour: bool) -> Result<Vec<f64>> {
     if colour {
         let [r, g, b] = patch.rgb_mean.ok_or(VisionError::NeedsColour)?;
         let s = r + g + b;
-        if s.is_nan() || s <= 1e-6 || (r - g).abs() + (g - b).abs() < 1e-9 {
+        if !s.is_finite() {
             return Err(VisionError::NeedsColour);
         }
-        f.push(r / s);
-        f.push(g / s);
+        // A black cell has no chromaticity: it is read as neutral, as a grey one is.
+        let (cr, cg) = if s > 1e-6 {
+            (r / s, g / s)
+        } else {
+            (1.0 / 3.0, 1.0 / 3.0)
+        };
+        f.push(cr);
+        f.push(cg);
     } else {
         valid.sort_by(f64::total_cmp);
         let median = valid[valid.len() / 2];
@@ -483,6 +489,17 @@ mod tests {
         ));
         let f = ground_features(&g, false).unwrap();
         assert!((f[1] - LOG_FLOOR.ln()).abs() < 1e-9);
+        // A neutral grey (or black) cell of a colour image is a colour: chromaticity 1/3, 1/3
+        // (a bright asphalt patch without sensor noise was dropped as `feature_failed`).
+        for level in [90u8, 0] {
+            let neutral = RgbImage::from_pixel(8, 8, Rgb([level; 3]));
+            let p = GroundPatch::from_crop((&neutral).into(), 8).unwrap();
+            let f = ground_features(&p, true).unwrap();
+            assert!(
+                (f[4] - 1.0 / 3.0).abs() < 1e-12 && (f[5] - 1.0 / 3.0).abs() < 1e-12,
+                "{f:?}"
+            );
+        }
     }
 
     #[test]
