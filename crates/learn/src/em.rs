@@ -429,9 +429,10 @@ fn slope_span_deg(slope: &[f64]) -> [f64; 2] {
 }
 
 /// The shared slip trend: the basis curve fit by (ridge) least squares on every training
-/// sample (the prepared design rows), all weighted alike, read over `range_deg`; `None` when the
-/// fit is singular. (Down-weighting outliers by their posterior is not done: it was not
-/// measured.) It depends on the samples only, so it is fit once per training, not per candidate.
+/// sample (the prepared design rows), all weighted alike, read over the samples' slopes and past
+/// them at the mean rate of their least-squares line; `None` when the fit is singular.
+/// (Down-weighting outliers by their posterior is not done: it was not measured.) It depends on
+/// the samples only, so it is fit once per training, not per candidate.
 fn fit_trend(
     prep: &Prepared,
     ridge: f64,
