@@ -158,13 +158,10 @@ impl RectifiedCell {
 /// over its own footprint, so a sample's total smoothing is its box plus the pixel: as variances
 /// of box filters, `box^2 + pixel^2`. The box is sized so that the total is the same at every
 /// range, the one of a one-pixel box at the reference range (`2 k_ref^2`): about 1.4 `k_ref` near
-/// the camera, `k_ref` at the reference range; at least one lattice step.
+/// the camera, `k_ref` at the reference range; at least one lattice step (also when a step
+/// spans no pixel: the pixel is then infinitely long in steps).
 fn box_steps(k_ref: f64, px_per_step: f64) -> f64 {
-    let pixel_steps = if px_per_step > 1e-9 {
-        1.0 / px_per_step
-    } else {
-        f64::INFINITY
-    };
+    let pixel_steps = px_per_step.recip();
     (2.0 * k_ref * k_ref - pixel_steps * pixel_steps)
         .max(0.0)
         .sqrt()

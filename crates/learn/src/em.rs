@@ -433,12 +433,7 @@ fn slope_span_deg(slope: &[f64]) -> [f64; 2] {
 /// them at the mean rate of their least-squares line; `None` when the fit is singular.
 /// (Down-weighting outliers by their posterior is not done: it was not measured.) It depends on
 /// the samples only, so it is fit once per training, not per candidate.
-fn fit_trend(
-    prep: &Prepared,
-    ridge: f64,
-    slope_deg: &[f64],
-    slip_pct: &[f64],
-) -> Option<SlipTrend> {
+fn fit_trend(prep: &Prepared, ridge: f64, ds: &SlipDataset) -> Option<SlipTrend> {
     let p = prep.p;
     let (mut gram, mut gz) = ([0.0; 64], [0.0; 8]);
     for (row, z) in prep.g.chunks_exact(p).zip(&prep.z) {
@@ -459,29 +454,26 @@ fn fit_trend(
     cholesky_solve(&gram[..p * p], p, &mut gz[..p]);
     let trend = SlipTrend {
         theta: gz[..p].to_vec(),
-        slope_range_deg: slope_span_deg(slope_deg),
-        rate_pct_per_deg: mean_rate_pct_per_deg(slope_deg, slip_pct),
+        slope_range_deg: slope_span_deg(ds.slope_deg()),
+        rate_pct_per_deg: mean_rate_pct_per_deg(ds.slope_deg(), ds.slip_pct()),
     };
     trend.theta.iter().all(|v| v.is_finite()).then_some(trend)
 }
 
 /// Gradient (slip % per deg) of the least-squares line through all samples, floored at 0 (slip
-/// does not fall as a climb steepens); 0 when the slopes do not spread.
+/// does not fall as a climb steepens); 0 when the slopes do not spread. The columns are a data
+/// set's, of one length and finite.
 fn mean_rate_pct_per_deg(slope_deg: &[f64], slip_pct: &[f64]) -> f64 {
-    let n = slope_deg.len().min(slip_pct.len());
-    if n < 2 {
-        return 0.0;
-    }
-    let ms = slope_deg[..n].iter().sum::<f64>() / n as f64;
-    let mz = slip_pct[..n].iter().sum::<f64>() / n as f64;
+    let n = slope_deg.len().max(1) as f64;
+    let ms = slope_deg.iter().sum::<f64>() / n;
+    let mz = slip_pct.iter().sum::<f64>() / n;
     let (mut sxy, mut sxx) = (0.0, 0.0);
-    for (s, z) in slope_deg[..n].iter().zip(&slip_pct[..n]) {
+    for (s, z) in slope_deg.iter().zip(slip_pct) {
         sxy += (s - ms) * (z - mz);
         sxx += (s - ms) * (s - ms);
     }
-    let rate = sxy / sxx;
-    if sxx > 1e-9 && rate.is_finite() {
-        rate.max(0.0)
+    if sxx > 1e-9 {
+        (sxy / sxx).max(0.0)
     } else {
         0.0
     }
@@ -504,7 +496,7 @@ pub(crate) fn fit(p: &SlipEmParams, ds: &SlipDataset) -> Result<SlipModel> {
         pool::pool_final_curves(&prep, p, ds, &mut model)?;
     }
     if p.curve_trend {
-        model.set_trend(fit_trend(&prep, p.ridge, ds.slope_deg(), ds.slip_pct()))?;
+        model.set_trend(fit_trend(&prep, p.ridge, ds))?;
     }
     Ok(model)
 }

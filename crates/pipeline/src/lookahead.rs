@@ -2,8 +2,9 @@
 //!
 //! The paper takes a cell's patch 1-2 m ahead, a second before the wheels reach it; a planner
 //! needs the slip of every cell it may drive to. Here every cell with a plane fit is rectified
-//! through that plane and the camera model (slipmap-geometry `rectify`) into a lattice averaged
-//! over a fixed ground footprint (the pixel footprint at `max_range_m`), so its ground features
+//! through that plane and the camera model (slipmap-geometry `rectify`) into a lattice whose
+//! boxes, with the pixel's own blur, smooth the ground as one pixel at `max_range_m` does, so
+//! its ground features
 //! (slipmap-vision `ground`) are comparable at 1 m and at 6 m. A cell keeps the view nearest
 //! `patch_best_range_m` so far and is refreshed as the robot approaches; the training sample still
 //! takes the patch nearest `patch_best_range_m` within `patch_min_range_m..patch_max_range_m`

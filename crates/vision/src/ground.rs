@@ -1,7 +1,8 @@
 //! Ground-patch appearance: range-robust statistics of a ground-plane-rectified cell.
 //!
-//! The pipeline rectifies a cell's 0.4 m square into an `n x n` lattice of image boxes whose
-//! ground footprint is the same at every range (slipmap-geometry `rectify`). This module averages
+//! The pipeline rectifies a cell's 0.4 m square into an `n x n` lattice of image boxes that,
+//! with the pixel's own blur, smooth the ground alike at every range (slipmap-geometry
+//! `rectify`). This module averages
 //! the image over those boxes with an [`IntegralImage`] (exact for fractional boxes) into a
 //! [`GroundPatch`] and computes [`ground_features`]: mean brightness, texture contrast at the
 //! lattice scale, coarse blotchiness at a quarter of the cell, and (colour cameras) normalised
