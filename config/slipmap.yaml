@@ -67,6 +67,7 @@ slipmap:
     min_train_samples: 20
     retrain_every_samples: 20
     retrain_period_s: 30.0
+    max_train_samples: 2000
     deterministic_training: false
     train_latency_s: 1.0
     trainer_threads: 1

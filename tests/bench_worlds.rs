@@ -93,3 +93,32 @@ fn bench_worlds_one_short_world() {
     assert_eq!(w2["samples"], w["samples"]);
     assert!(!bag.exists(), "the bag is deleted after its replay");
 }
+
+/// `slipmap bench train` (Rust only): a table past `max_train_samples` (2000) is fit on the
+/// bounded subset, a smaller one whole, and each row names the K chosen.
+#[test]
+fn bench_train_fits_the_bounded_retrain() {
+    let o = output_ok(
+        Command::new(slipmap_bin())
+            .current_dir(workspace_root())
+            .args(["bench", "train", "--n", "300", "2500", "--no-python"])
+            .args(["--whole", "false"]),
+        "bench train",
+    );
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .map(|l| l.split_whitespace().collect::<Vec<_>>())
+        .filter(|w| w.first().is_some_and(|c| c.parse::<usize>().is_ok()))
+        .collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    // columns: N whole_s K bounded_s fit_n K python_s K ...
+    assert_eq!((rows[0][0], rows[0][4]), ("300", "300"), "{text}");
+    assert_eq!((rows[1][0], rows[1][4]), ("2500", "2000"), "{text}");
+    for r in &rows {
+        let secs: f64 = r[3].parse().unwrap();
+        let k: usize = r[5].parse().unwrap();
+        assert!(secs > 0.0 && (1..=6).contains(&k), "{r:?}");
+        assert_eq!(r[6], "-", "no python column with --no-python: {r:?}");
+    }
+}

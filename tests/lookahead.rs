@@ -67,6 +67,21 @@ fn default_params_learn_and_predict_ahead_on_grey_and_colour_cameras() {
         assert!(coverage >= 65.0, "{encoding}: coverage ahead {coverage} %");
         let mae = c["ahead"]["mae_pct"].as_f64().unwrap();
         assert!(mae.is_finite() && mae < 10.0, "{encoding}: MAE ahead {mae}");
+        // Every traversed cell was seen on the way in: the far bands learn their view noise
+        // (30 pairs make a band usable; crates/pipeline/src/view_noise.rs).
+        let pairs: Vec<u64> = r["view_noise_pairs_per_band"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect();
+        assert!(pairs.len() >= 6, "{encoding}: bands {pairs:?}");
+        for (band, n) in pairs.iter().enumerate().take(6).skip(2) {
+            assert!(
+                *n as f64 >= 0.5 * samples as f64,
+                "{encoding}: band {band}: {pairs:?}"
+            );
+        }
         reports.push(r);
     }
     // bgr8 is rgb8 with the channels swapped: the pipeline reads the same picture from both.

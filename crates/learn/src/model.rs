@@ -462,6 +462,40 @@ impl SlipModel {
         &mut self.file.summary
     }
 
+    /// The same model seen through additive feature noise: every class's appearance Gaussian
+    /// convolved with `N(shift, noise_cov)` (mean `mu_j + shift`, covariance `Sigma_j + noise_cov`,
+    /// `noise_cov` row-major d x d, symmetric positive semi-definite). Slip curves, priors and
+    /// the rest are kept. Used to classify features measured with more noise than the training
+    /// patches (a cell seen far ahead).
+    pub fn with_feature_noise(&self, shift: &[f64], noise_cov: &[f64]) -> Result<Self> {
+        let d = self.n_features();
+        if shift.len() != d || noise_cov.len() != d * d {
+            return Err(LearnError::Shape {
+                what: format!(
+                    "feature noise of {} means and {} covariances for {d} features",
+                    shift.len(),
+                    noise_cov.len()
+                ),
+            });
+        }
+        if let Some(i) = shift.iter().chain(noise_cov).position(|v| !v.is_finite()) {
+            return Err(LearnError::NonFinite {
+                what: "feature noise",
+                index: i,
+            });
+        }
+        let mut file = self.file.clone();
+        for c in &mut file.classes {
+            for (m, s) in c.mean.iter_mut().zip(shift) {
+                *m += s;
+            }
+            for (v, n) in c.cov.iter_mut().zip(noise_cov) {
+                *v += n;
+            }
+        }
+        SlipModel::try_from(file)
+    }
+
     /// Slip (%) of class `class`'s curve at `slope_deg`, read at the nearest slope of the
     /// class's training range (0 for an unknown class).
     pub fn slip_curve_pct(&self, class: usize, slope_deg: f64) -> f64 {
@@ -689,6 +723,32 @@ mod tests {
             TrainingSummary::default(),
         )
         .unwrap()
+    }
+
+    #[test]
+    fn feature_noise_widens_and_shifts_every_class_gaussian() {
+        let m = toy();
+        // A narrow class next to a wide one: a point 3.5 sd from the narrow class's mean is the
+        // wide class's without noise, the narrow one's once both are widened by the noise.
+        let mut narrow = m.file.clone();
+        narrow.classes[0].cov = vec![0.04, 0.0, 0.0, 0.04];
+        narrow.classes[1].cov = vec![4.0, 0.0, 0.0, 4.0];
+        let m = SlipModel::try_from(narrow).unwrap();
+        let x = [0.7, 0.0];
+        assert_eq!(m.predict(&x, 0.0).unwrap().class, 1);
+        let noisy = m
+            .with_feature_noise(&[0.0, 0.0], &[0.25, 0.0, 0.0, 0.25])
+            .unwrap();
+        assert_eq!(noisy.predict(&x, 0.0).unwrap().class, 0);
+        assert_eq!(noisy.classes()[0].cov, vec![0.29, 0.0, 0.0, 0.29]);
+        // the shift moves the means, the curves stay
+        let shifted = m.with_feature_noise(&[1.0, -2.0], &[0.0; 4]).unwrap();
+        assert_eq!(shifted.classes()[1].mean, vec![4.0, -2.0]);
+        assert_eq!(shifted.classes()[1].theta, m.classes()[1].theta);
+        assert_eq!(shifted.slip_curve_pct(1, 5.0), m.slip_curve_pct(1, 5.0));
+        // wrong shapes and NaN are refused
+        assert!(m.with_feature_noise(&[0.0], &[0.0; 4]).is_err());
+        assert!(m.with_feature_noise(&[0.0, f64::NAN], &[0.0; 4]).is_err());
     }
 
     #[test]

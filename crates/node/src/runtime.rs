@@ -737,6 +737,7 @@ fn diagnostics(
         kv("cells", s.n_cells),
         kv("model_version", s.model_version),
         kv("feature_kind", &s.feature_kind),
+        kv("view_noise_pairs", pipeline.view_noise().n_pairs()),
         kv("trainings", s.n_trainings),
         kv("training_active", s.training_active),
         kv("training_paused", s.paused),

@@ -100,6 +100,15 @@ pub enum PipelineError {
         #[source]
         source: BoxError,
     },
+    /// The look-ahead view-noise sums could not be written or read back (the cause is the source).
+    #[error("view noise {path}")]
+    ViewNoise {
+        /// The file involved.
+        path: String,
+        /// What failed.
+        #[source]
+        source: BoxError,
+    },
     /// A parameter gives an invalid cell grid or slip meter (the geometry error is the source).
     #[error("parameter `{field}` is invalid: must give {rule}")]
     Geometry {

@@ -26,7 +26,9 @@ mod terrain;
 mod tf;
 pub mod trainer;
 mod training;
+pub mod training_set;
 mod traversal;
+pub mod view_noise;
 
 pub use error::{PipelineError, Result};
 pub use input::{DropReason, Input};

@@ -154,6 +154,9 @@ pub struct Params {
     pub retrain_every_samples: i64,
     /// Re-train after this much stamp time (s) with at least one new sample.
     pub retrain_period_s: f64,
+    /// Most samples a retrain fits (0: all): past it, the newest half and the rest of the log
+    /// stratified by class and slope (crate::training_set); the sample log keeps every sample.
+    pub max_train_samples: i64,
     /// Deterministic model swap: a model trained at a trigger is used from the first frame
     /// `train_latency_s` after the trigger, waiting for it if needed (replay); false: swapped in
     /// as soon as it is ready (live node).
@@ -239,6 +242,7 @@ impl Default for Params {
             min_train_samples: 20,
             retrain_every_samples: 20,
             retrain_period_s: 30.0,
+            max_train_samples: 2000,
             deterministic_training: false,
             train_latency_s: 1.0,
             trainer_threads: 1,
@@ -524,6 +528,12 @@ impl Params {
             "retrain_every_samples",
             self.retrain_every_samples,
             ">= 1",
+        )?;
+        range(
+            self.max_train_samples == 0 || self.max_train_samples >= 2 * self.min_train_samples,
+            "max_train_samples",
+            self.max_train_samples,
+            "0 (all) or >= 2 x min_train_samples",
         )?;
         range(
             pos(self.retrain_period_s),
@@ -822,6 +832,8 @@ mod tests {
         rejects(|p| p.seed = -1, "seed");
         rejects(|p| p.min_train_samples = 1, "min_train_samples");
         rejects(|p| p.retrain_every_samples = 0, "retrain_every_samples");
+        rejects(|p| p.max_train_samples = 30, "max_train_samples");
+        rejects(|p| p.max_train_samples = -1, "max_train_samples");
         rejects(|p| p.train_latency_s = -1.0, "train_latency_s");
         rejects(|p| p.min_speed_pct = 120.0, "min_speed_pct");
         rejects(|p| p.data_dir.clear(), "data_dir");

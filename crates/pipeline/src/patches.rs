@@ -27,6 +27,7 @@ use crate::params::Params;
 use crate::refit::{self, RefitOutput, RefitPlan, TextonRefit};
 use crate::sample::Sample;
 use crate::state::{CellInfo, Drops, FramePose, PatchInfo};
+use crate::view_noise;
 
 /// The featurizer (once fit) and the crops banked to fit it.
 pub(crate) struct Appearance {
@@ -336,6 +337,19 @@ impl Appearance {
                     );
                 }
                 if for_view {
+                    let band = view_noise::band_of(range_m);
+                    if info
+                        .band_views
+                        .iter()
+                        .all(|v| view_noise::band_of(v.range_m) != band)
+                    {
+                        info.band_views.push(CellView {
+                            features: features.clone(),
+                            range_m,
+                            ahead_m: r.ahead_m,
+                            observed_stamp_ns: frame.stamp_ns(),
+                        });
+                    }
                     info.view = Some(CellView {
                         features,
                         range_m,

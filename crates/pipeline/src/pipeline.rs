@@ -34,6 +34,7 @@ use crate::terrain::Terrain;
 use crate::tf::{self, TfTree};
 use crate::training::Training;
 use crate::traversal::{self, Motion, Traversal};
+use crate::view_noise::{BlurredModels, ViewNoise};
 
 pub use crate::patches::{crop_picture, picture_ref};
 pub use crate::state::{CellInfo, PatchInfo, Status};
@@ -72,6 +73,10 @@ pub struct Pipeline {
     drops: Drops,
     n_frames: u64,
     filter_info_sent: bool,
+    /// Noise of look-ahead views against training patches, per range band.
+    view_noise: ViewNoise,
+    /// The model convolved with each band's view noise.
+    blurred: BlurredModels,
 }
 
 impl Pipeline {
@@ -110,6 +115,8 @@ impl Pipeline {
             drops: Drops::default(),
             n_frames: 0,
             filter_info_sent: false,
+            view_noise: ViewNoise::default(),
+            blurred: BlurredModels::default(),
             data_dir: data_dir.to_path_buf(),
             params,
         };
@@ -117,6 +124,17 @@ impl Pipeline {
             p.samples = old_samples;
             if !p.samples.is_empty() {
                 tracing::info!(n = p.samples.len(), "reloaded samples from the sample log");
+            }
+            match ViewNoise::load(&p.data_dir) {
+                Ok(Some(v)) => {
+                    tracing::info!(pairs = v.n_pairs(), "reloaded the look-ahead view noise");
+                    p.view_noise = v;
+                }
+                Ok(None) => {}
+                Err(e) => tracing::warn!(
+                    "view noise not reloaded (learnt afresh): {}",
+                    crate::refit::error_chain(&e)
+                ),
             }
             let model = match p.load_model() {
                 Ok(v) => Some(v),
@@ -172,6 +190,11 @@ impl Pipeline {
     /// The appearance featurizer, once fit.
     pub fn featurizer(&self) -> Option<Arc<Featurizer>> {
         self.appearance.featurizer.clone()
+    }
+
+    /// Noise of look-ahead views against training patches, per 1 m range band, learnt so far.
+    pub fn view_noise(&self) -> &ViewNoise {
+        &self.view_noise
     }
 
     /// The cells of the rolling window (index order).
@@ -239,6 +262,16 @@ impl Pipeline {
         self.log.clear()?;
         self.appearance.clear_samples(&self.data_dir)?;
         self.training.forget_model();
+        self.view_noise.clear();
+        let path = ViewNoise::path(&self.data_dir);
+        if let Err(e) = std::fs::remove_file(&path) {
+            if e.kind() != std::io::ErrorKind::NotFound {
+                return Err(PipelineError::File {
+                    path: path.display().to_string(),
+                    source: e,
+                });
+            }
+        }
         self.reset_map();
         Ok(())
     }
@@ -274,6 +307,11 @@ impl Pipeline {
             let (params, drops) = (&self.params, &mut self.drops);
             self.appearance
                 .install_refit(r, &mut self.samples, &mut self.cells, params, drops);
+            // the features mean something else now: the view noise is learnt again
+            self.view_noise.clear();
+            for (_, info) in self.cells.iter_mut() {
+                info.band_views.clear();
+            }
         }
     }
 
@@ -377,7 +415,12 @@ impl Pipeline {
         );
         let crop = self.appearance.sample_crop(&self.cells, c);
         match made {
-            Ok(sample) => self.record_sample(sample, crop, out),
+            Ok(sample) => {
+                if let Some(info) = self.cells.get(c) {
+                    self.view_noise.record_cell(info, &sample.features);
+                }
+                self.record_sample(sample, crop, out)
+            }
             Err(r) => self.drops.count(r),
         }
     }
@@ -426,6 +469,12 @@ impl Pipeline {
                 .maybe_trigger(&self.samples, ready, &self.params, stamp_ns, plan);
         if submitted && refit {
             self.appearance.refit_submitted();
+        }
+        if submitted && self.view_noise.n_pairs() > 0 {
+            if let Err(e) = self.view_noise.save(&self.data_dir) {
+                self.drops.add_named("view_noise_write_failed", 1);
+                tracing::warn!("view noise not saved: {}", crate::refit::error_chain(&e));
+            }
         }
     }
 
@@ -487,7 +536,8 @@ impl Pipeline {
         self.appearance
             .maybe_fit(cells, samples, params, &self.data_dir, drops);
         let model = self.training.model.as_ref();
-        crate::prediction::predict_cells(&mut self.cells, model, self.heading_rad, drops);
+        let noise = (&self.view_noise, &mut self.blurred);
+        crate::prediction::predict_cells(&mut self.cells, model, noise, self.heading_rad, drops);
         Ok(())
     }
 

@@ -8,13 +8,16 @@ use slipmap_geometry::grid::{CellIdx, CellMap};
 use slipmap_learn::SlipModel;
 
 use crate::state::{CellInfo, Drops};
+use crate::view_noise::{BlurredModels, ViewNoise};
 
 /// Sets every cell's `slope_deg` (along `heading_rad`, when it has a plane) and `prediction`
-/// (when it also has features and there is a model); failed predictions are counted as
-/// `prediction_failed`.
+/// (when it also has features and there is a model); a cell known only from a look-ahead view is
+/// classified with the model convolved with its range band's view noise (crate::view_noise).
+/// Failed predictions are counted as `prediction_failed`.
 pub(crate) fn predict_cells(
     cells: &mut CellMap<CellInfo>,
     model: Option<&Arc<SlipModel>>,
+    (noise, blurred): (&ViewNoise, &mut BlurredModels),
     heading_rad: f64,
     drops: &mut Drops,
 ) {
@@ -25,6 +28,10 @@ pub(crate) fn predict_cells(
             continue;
         };
         info.slope_deg = info.plane.map(|p| p.slopes_deg(heading_rad).0);
+        let model = match (model, info.view_range_m()) {
+            (Some(m), Some(r)) => Some(blurred.for_range(m, noise, r)),
+            (m, _) => m.cloned(),
+        };
         info.prediction = match (model, info.slope_deg, info.features()) {
             (Some(m), Some(s), Some(f)) => match m.predict(f, s) {
                 Ok(p) => Some(p),
@@ -38,5 +45,123 @@ pub(crate) fn predict_cells(
     }
     if failed > 0 {
         drops.add_named("prediction_failed", failed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Point3, Vector3};
+    use slipmap_geometry::grid::CellGrid;
+    use slipmap_geometry::patch::{PatchObservation, PixelBox};
+    use slipmap_geometry::slope::PlaneFit;
+    use slipmap_learn::{Basis, TerrainClass, TrainingSummary};
+
+    use crate::lookahead::CellView;
+    use crate::state::PatchInfo;
+    use crate::view_noise::{ViewNoise, MIN_PAIRS};
+
+    /// A narrow terrain (slip 5 %) beside a wide one (slip 40 %), 1-D features.
+    fn model() -> Arc<SlipModel> {
+        let class = |mean: f64, var: f64, slip: f64| TerrainClass {
+            prior: 0.5,
+            mean: vec![mean],
+            cov: vec![var],
+            theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, slip],
+            slip_var_pct2: 1.0,
+            slope_range_deg: None,
+        };
+        let classes = vec![class(0.0, 0.04, 5.0), class(3.0, 4.0, 40.0)];
+        let m = SlipModel::build(
+            1,
+            Basis::paper(),
+            classes,
+            None,
+            None,
+            TrainingSummary::default(),
+        );
+        Arc::new(m.unwrap())
+    }
+
+    fn flat() -> PlaneFit {
+        PlaneFit {
+            normal: Vector3::z(),
+            centroid: Point3::origin(),
+            n_points: 50,
+            n_inliers: 50,
+            rms_residual_m: 0.01,
+        }
+    }
+
+    fn view(x: f64, range_m: f64) -> CellView {
+        CellView {
+            features: vec![x],
+            range_m,
+            ahead_m: range_m,
+            observed_stamp_ns: 0,
+        }
+    }
+
+    #[test]
+    fn far_views_are_classified_through_their_bands_noise_and_patches_are_not() {
+        let grid = CellGrid::new(0.4).unwrap();
+        let mut cells = CellMap::new(grid, 20.0).unwrap();
+        let (far, near) = (CellIdx::new(12, 0), CellIdx::new(3, 0));
+        for c in [far, near] {
+            let info = cells.get_or_insert_with(c, || CellInfo::new(1.5)).unwrap();
+            info.plane = Some(flat());
+        }
+        // 3.5 sd from the narrow terrain: the wide one's for the model as trained
+        cells.get_mut(far).unwrap().view = Some(view(0.7, 5.2));
+        let near_info = cells.get_mut(near).unwrap();
+        near_info.view = Some(view(0.7, 5.2));
+        let obs = PatchObservation {
+            cell: near,
+            pixel_box: PixelBox {
+                u_min: 0,
+                v_min: 0,
+                u_max: 8,
+                v_max: 8,
+            },
+            ahead_m: 1.4,
+        };
+        let patch = PatchInfo {
+            features: Some(vec![0.7]),
+            crop: None,
+            observed_stamp_ns: 0,
+            ahead_m: 1.4,
+            banked: false,
+        };
+        near_info.patch.offer(obs, patch);
+        let m = model();
+        let mut drops = Drops::default();
+        let slip =
+            |cells: &CellMap<CellInfo>, c| cells.get(c).unwrap().prediction.unwrap().slip_mean_pct;
+
+        let predict =
+            |cells: &mut CellMap<CellInfo>, noise: &ViewNoise, blurred: &mut _, drops: &mut _| {
+                predict_cells(cells, Some(&m), (noise, blurred), 0.0, drops)
+            };
+        // no pairs yet: the model as trained
+        let mut noise = ViewNoise::default();
+        let mut blurred = BlurredModels::default();
+        predict(&mut cells, &noise, &mut blurred, &mut drops);
+        assert!(slip(&cells, far) > 35.0, "{}", slip(&cells, far));
+        // band 5 learns a noise of sd 0.5 (differences +-0.5)
+        for i in 0..MIN_PAIRS {
+            let d = if i % 2 == 0 { 0.5 } else { -0.5 };
+            noise.record(5.5, &[1.0 + d], &[1.0]);
+        }
+        predict(&mut cells, &noise, &mut blurred, &mut drops);
+        // the narrow terrain's now (posterior 0.75: mean 5 x 0.75 + 40 x 0.25 = 13.6 %)
+        assert!(slip(&cells, far) < 16.0, "{}", slip(&cells, far));
+        assert_eq!(cells.get(far).unwrap().prediction.unwrap().class, 0);
+        // the cell with a training patch is read as trained, whatever its view
+        assert!(slip(&cells, near) > 35.0, "{}", slip(&cells, near));
+        // a view in a band without pairs keeps the model as trained
+        cells.get_mut(far).unwrap().view = Some(view(0.7, 3.2));
+        predict(&mut cells, &noise, &mut blurred, &mut drops);
+        assert!(slip(&cells, far) > 35.0, "{}", slip(&cells, far));
+        assert!(drops.counts().is_empty());
     }
 }

@@ -44,6 +44,9 @@ pub struct CellInfo {
     pub n_samples: u32,
     /// Best look-ahead view so far (ground features at any range up to `max_range_m`).
     pub view: Option<CellView>,
+    /// The first view in each 1 m range band on the way in, farthest first (the view noise's
+    /// pairs once the cell has its training patch: crate::view_noise).
+    pub(crate) band_views: Vec<CellView>,
 }
 
 impl CellInfo {
@@ -56,7 +59,17 @@ impl CellInfo {
             slope_deg: None,
             n_samples: 0,
             view: None,
+            band_views: Vec::new(),
         }
+    }
+
+    /// Range (m) of the look-ahead view [`CellInfo::features`] gives, `None` when they are the
+    /// training patch's (or there are none).
+    pub fn view_range_m(&self) -> Option<f64> {
+        let patch = self.patch.best().is_some_and(|(_, p)| p.features.is_some());
+        (!patch)
+            .then(|| self.view.as_ref().map(|v| v.range_m))
+            .flatten()
     }
 
     /// Features for prediction: the training patch's (seen in the 1-2 m band) when known, else

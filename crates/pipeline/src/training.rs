@@ -330,14 +330,24 @@ impl Training {
     }
 }
 
-/// The training job on `samples`: the columns of every sample with the first sample's feature
-/// dimension and finite features, warm-started from `warm`.
+/// The training job on `samples` (at most `max_train_samples` of them, crate::training_set):
+/// the columns of every chosen sample with the first sample's feature dimension and finite
+/// features, warm-started from `warm`.
 fn training_job(samples: &[Sample], params: &Params, warm: Option<SlipModel>) -> JobFn<SlipModel> {
     let d = samples.first().map(|s| s.features.len()).unwrap_or(0);
-    let mut feats = Vec::with_capacity(samples.len() * d);
-    let mut slope = Vec::with_capacity(samples.len());
-    let mut slip = Vec::with_capacity(samples.len());
-    for s in samples {
+    let max = params.max_train_samples.max(0) as usize;
+    let chosen = crate::training_set::training_subset(samples, max, warm.as_ref());
+    if chosen.len() < samples.len() {
+        tracing::debug!(
+            chosen = chosen.len(),
+            of = samples.len(),
+            "training on a bounded subset of the sample log"
+        );
+    }
+    let mut feats = Vec::with_capacity(chosen.len() * d);
+    let mut slope = Vec::with_capacity(chosen.len());
+    let mut slip = Vec::with_capacity(chosen.len());
+    for s in chosen.iter().map(|&i| &samples[i]) {
         if s.features.len() == d && s.features.iter().all(|v| v.is_finite()) {
             feats.extend_from_slice(&s.features);
             slope.push(s.slope_deg);

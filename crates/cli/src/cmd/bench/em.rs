@@ -23,32 +23,9 @@ pub struct Args {
     /// Timed repeats per size (median reported).
     #[arg(long, default_value_t = 3)]
     pub repeats: usize,
-    /// Python interpreter with numpy and scipy (the anchor).
-    #[arg(long, default_value = "python3")]
-    pub python: String,
-    /// Folder of the Python reference (default: ../shared/ref or shared/ref found from the current dir upwards).
-    #[arg(long)]
-    pub ref_dir: Option<PathBuf>,
-    /// Skip the Python anchor.
-    #[arg(long)]
-    pub no_python: bool,
-}
-
-fn find_ref_dir(explicit: Option<&Path>) -> Option<PathBuf> {
-    if let Some(p) = explicit {
-        return Some(p.to_path_buf());
-    }
-    let mut dir = std::env::current_dir().ok()?;
-    loop {
-        for cand in [dir.join("../shared/ref"), dir.join("shared/ref")] {
-            if cand.join("time_em.py").is_file() {
-                return Some(cand);
-            }
-        }
-        if !dir.pop() {
-            return None;
-        }
-    }
+    /// The Python anchor.
+    #[command(flatten)]
+    pub py: super::PythonArgs,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -74,23 +51,8 @@ pub fn run(args: Args) -> Result<()> {
     if args.repeats == 0 {
         bail!("--repeats must be at least 1");
     }
-    let ref_dir = if args.no_python {
-        None
-    } else {
-        find_ref_dir(args.ref_dir.as_deref())
-    };
-    let python_ok = ref_dir.is_some()
-        && Command::new(&args.python)
-            .args(["-c", "import numpy, scipy"])
-            .output()
-            .map(|o| o.status.success())
-            .unwrap_or(false);
-    if !args.no_python && !python_ok {
-        println!(
-            "python anchor unavailable ({} with numpy/scipy, ref dir {:?}): timing Rust only",
-            args.python, ref_dir
-        );
-    }
+    let ref_dir = super::python_anchor(&args.py, "time_em.py");
+    let python_ok = ref_dir.is_some();
     let tmp = tempfile_dir()?;
     println!(
         "automatic EM, K=3, d=2, 100 iterations, init = terciles of f0; rayon threads: {}",
@@ -104,7 +66,15 @@ pub fn run(args: Args) -> Result<()> {
         let (ds, py) = if python_ok {
             let dir = ref_dir.as_deref().unwrap_or(Path::new("."));
             let csv = tmp.join(format!("em_{n}.csv"));
-            let out = Command::new(&args.python)
+            // the script runs in the reference folder: a relative interpreter path must not
+            // be read from there
+            let given = PathBuf::from(&args.py.python);
+            let python = if args.py.python.contains('/') {
+                std::path::absolute(&given).unwrap_or(given)
+            } else {
+                given
+            };
+            let out = Command::new(&python)
                 .current_dir(dir)
                 .env("OPENBLAS_NUM_THREADS", "1")
                 .env("OMP_NUM_THREADS", "1")
@@ -115,21 +85,8 @@ pub fn run(args: Args) -> Result<()> {
                 .arg("--csv")
                 .arg(&csv)
                 .output()
-                .with_context(|| format!("running {} time_em.py", args.python))?;
-            if !out.status.success() {
-                bail!(
-                    "time_em.py {n} failed: {}",
-                    String::from_utf8_lossy(&out.stderr)
-                );
-            }
-            let stdout = String::from_utf8_lossy(&out.stdout);
-            let line = stdout
-                .lines()
-                .rev()
-                .find(|l| l.trim_start().starts_with('{'))
-                .unwrap_or("");
-            let v: serde_json::Value = serde_json::from_str(line)
-                .with_context(|| format!("parsing time_em.py output `{line}`"))?;
+                .with_context(|| format!("running {} time_em.py", args.py.python))?;
+            let v = super::script_json(&out, &format!("time_em.py {n}"))?;
             let py = v["median_s"]
                 .as_f64()
                 .context("time_em.py output lacks median_s")?;

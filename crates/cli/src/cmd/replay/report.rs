@@ -95,6 +95,7 @@ pub fn build_report(
         "bag_seconds": round(run.bag_s, 3),
         "drops": st.drops,
         "features": st.feature_kind,
+        "view_noise_pairs_per_band": pipeline.view_noise().pairs_per_band(),
         "plots": {
             "slip_curves.png": "left: measured slip (%, y, -20..100) vs slope (deg, x, -20..20) per sample, coloured by learnt class, with the learnt curves; right: the same samples coloured by true terrain with the true curves",
             "costmap.png": "left: predicted slip of the final window (0 % black .. 100 % white, unknown blue); right: true slip-curve value at the true slope per cell, same scale, odom x to the right, y up",
