@@ -243,11 +243,6 @@ impl<T> CellMap<T> {
         self.cells.iter()
     }
 
-    /// Stored cells in index order, mutable.
-    pub fn iter_mut(&mut self) -> impl Iterator<Item = (&CellIdx, &mut T)> {
-        self.cells.iter_mut()
-    }
-
     /// Removes every cell.
     pub fn clear(&mut self) {
         self.cells.clear();

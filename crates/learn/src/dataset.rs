@@ -180,4 +180,23 @@ impl SlipDataset {
     pub fn labels(&self) -> Option<&[usize]> {
         self.labels.as_deref()
     }
+
+    /// Samples `idx` (each below [`SlipDataset::len`]), in that order, labels kept.
+    pub fn subset(&self, idx: &[usize]) -> SlipDataset {
+        let d = self.n_features;
+        let mut features = Vec::with_capacity(idx.len() * d);
+        for &i in idx {
+            features.extend_from_slice(self.features_of(i));
+        }
+        SlipDataset {
+            n_features: d,
+            features,
+            slope_deg: idx.iter().map(|&i| self.slope_deg[i]).collect(),
+            slip_pct: idx.iter().map(|&i| self.slip_pct[i]).collect(),
+            labels: self
+                .labels
+                .as_ref()
+                .map(|l| idx.iter().map(|&i| l[i]).collect()),
+        }
+    }
 }

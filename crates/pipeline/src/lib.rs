@@ -34,5 +34,5 @@ pub use error::{PipelineError, Result};
 pub use input::{DropReason, Input};
 pub use output::{Output, OutputMsg};
 pub use params::Params;
-pub use pipeline::{em_params, Pipeline, Status};
+pub use pipeline::{em_params, train_dataset, Pipeline, Status};
 pub use sample::Sample;

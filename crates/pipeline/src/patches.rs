@@ -337,25 +337,21 @@ impl Appearance {
                     );
                 }
                 if for_view {
+                    let view = CellView {
+                        features,
+                        range_m,
+                        ahead_m: r.ahead_m,
+                        observed_stamp_ns: frame.stamp_ns(),
+                    };
                     let band = view_noise::band_of(range_m);
                     if info
                         .band_views
                         .iter()
                         .all(|v| view_noise::band_of(v.range_m) != band)
                     {
-                        info.band_views.push(CellView {
-                            features: features.clone(),
-                            range_m,
-                            ahead_m: r.ahead_m,
-                            observed_stamp_ns: frame.stamp_ns(),
-                        });
+                        info.band_views.push(view.clone());
                     }
-                    info.view = Some(CellView {
-                        features,
-                        range_m,
-                        ahead_m: r.ahead_m,
-                        observed_stamp_ns: frame.stamp_ns(),
-                    });
+                    info.view = Some(view);
                 }
             }
         }

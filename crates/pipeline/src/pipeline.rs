@@ -38,7 +38,7 @@ use crate::view_noise::{BlurredModels, ViewNoise};
 
 pub use crate::patches::{crop_picture, picture_ref};
 pub use crate::state::{CellInfo, PatchInfo, Status};
-pub use crate::training::em_params;
+pub use crate::training::{em_params, train_dataset};
 
 /// The online slip-learning pipeline (the node and `slipmap replay` both drive it).
 ///
@@ -262,16 +262,7 @@ impl Pipeline {
         self.log.clear()?;
         self.appearance.clear_samples(&self.data_dir)?;
         self.training.forget_model();
-        self.view_noise.clear();
-        let path = ViewNoise::path(&self.data_dir);
-        if let Err(e) = std::fs::remove_file(&path) {
-            if e.kind() != std::io::ErrorKind::NotFound {
-                return Err(PipelineError::File {
-                    path: path.display().to_string(),
-                    source: e,
-                });
-            }
-        }
+        self.view_noise.forget(&self.data_dir)?;
         self.reset_map();
         Ok(())
     }
@@ -307,11 +298,6 @@ impl Pipeline {
             let (params, drops) = (&self.params, &mut self.drops);
             self.appearance
                 .install_refit(r, &mut self.samples, &mut self.cells, params, drops);
-            // the features mean something else now: the view noise is learnt again
-            self.view_noise.clear();
-            for (_, info) in self.cells.iter_mut() {
-                info.band_views.clear();
-            }
         }
     }
 

@@ -21,6 +21,9 @@ pub(crate) fn predict_cells(
     heading_rad: f64,
     drops: &mut Drops,
 ) {
+    if let Some(m) = model {
+        blurred.refresh(m, noise);
+    }
     let mut failed = 0u64;
     let keys: Vec<CellIdx> = cells.iter().map(|(k, _)| *k).collect();
     for c in keys {
@@ -28,18 +31,15 @@ pub(crate) fn predict_cells(
             continue;
         };
         info.slope_deg = info.plane.map(|p| p.slopes_deg(heading_rad).0);
-        let model = match (model, info.view_range_m()) {
-            (Some(m), Some(r)) => Some(blurred.for_range(m, noise, r)),
-            (m, _) => m.cloned(),
-        };
-        info.prediction = match (model, info.slope_deg, info.features()) {
-            (Some(m), Some(s), Some(f)) => match m.predict(f, s) {
-                Ok(p) => Some(p),
-                Err(_) => {
-                    failed += 1;
-                    None
-                }
-            },
+        info.prediction = match (model, info.slope_deg, info.appearance()) {
+            (Some(m), Some(s), Some((f, view_range_m))) => {
+                let m = view_range_m
+                    .and_then(|r| blurred.for_range(r))
+                    .unwrap_or(m.as_ref());
+                let p = m.predict(f, s).ok();
+                failed += u64::from(p.is_none());
+                p
+            }
             _ => None,
         };
     }

@@ -43,29 +43,3 @@ pub struct Sample {
     /// Stamp at which base_link left the cell (ns).
     pub traverse_end_ns: i64,
 }
-
-impl Sample {
-    /// A sample known only by its appearance, slope (deg) and slip (%), as a table row gives it
-    /// (tools, benches and tests): number `id`, stamped `id` ns, in cell (`id`, 0), one
-    /// traverse of two slip measurements seen 1.5 m ahead.
-    pub fn from_columns(id: u64, features: Vec<f64>, slope_deg: f64, slip_pct: f64) -> Self {
-        Sample {
-            id,
-            stamp_ns: id as i64,
-            cell: CellIdx::new(id as i32, 0),
-            cell_centre_m: Point2::new(0.0, 0.0),
-            cell_m: 0.4,
-            feature_kind: "given".into(),
-            features,
-            slope_deg,
-            lateral_slope_deg: 0.0,
-            slip_pct,
-            slip_std_pct: 0.0,
-            n_slip_measurements: 2,
-            observed_stamp_ns: 0,
-            patch_range_m: 1.5,
-            traverse_start_ns: 0,
-            traverse_end_ns: 0,
-        }
-    }
-}

@@ -63,22 +63,23 @@ impl CellInfo {
         }
     }
 
-    /// Range (m) of the look-ahead view [`CellInfo::features`] gives, `None` when they are the
-    /// training patch's (or there are none).
-    pub fn view_range_m(&self) -> Option<f64> {
-        let patch = self.patch.best().is_some_and(|(_, p)| p.features.is_some());
-        (!patch)
-            .then(|| self.view.as_ref().map(|v| v.range_m))
-            .flatten()
-    }
-
-    /// Features for prediction: the training patch's (seen in the 1-2 m band) when known, else
-    /// the best look-ahead view's.
-    pub fn features(&self) -> Option<&[f64]> {
+    /// Features for prediction with the range (m) of the look-ahead view they come from: the
+    /// training patch's (seen in the 1-2 m band, no range) when known, else the best view's.
+    pub fn appearance(&self) -> Option<(&[f64], Option<f64>)> {
         self.patch
             .best()
             .and_then(|(_, p)| p.features.as_deref())
-            .or_else(|| self.view.as_ref().map(|v| v.features.as_slice()))
+            .map(|f| (f, None))
+            .or_else(|| {
+                self.view
+                    .as_ref()
+                    .map(|v| (v.features.as_slice(), Some(v.range_m)))
+            })
+    }
+
+    /// Features for prediction ([`CellInfo::appearance`] without the range).
+    pub fn features(&self) -> Option<&[f64]> {
+        self.appearance().map(|(f, _)| f)
     }
 }
 

@@ -330,24 +330,14 @@ impl Training {
     }
 }
 
-/// The training job on `samples` (at most `max_train_samples` of them, crate::training_set):
-/// the columns of every chosen sample with the first sample's feature dimension and finite
-/// features, warm-started from `warm`.
+/// The training job on `samples`: the columns of every sample with the first sample's feature
+/// dimension and finite features, warm-started from `warm`.
 fn training_job(samples: &[Sample], params: &Params, warm: Option<SlipModel>) -> JobFn<SlipModel> {
     let d = samples.first().map(|s| s.features.len()).unwrap_or(0);
-    let max = params.max_train_samples.max(0) as usize;
-    let chosen = crate::training_set::training_subset(samples, max, warm.as_ref());
-    if chosen.len() < samples.len() {
-        tracing::debug!(
-            chosen = chosen.len(),
-            of = samples.len(),
-            "training on a bounded subset of the sample log"
-        );
-    }
-    let mut feats = Vec::with_capacity(chosen.len() * d);
-    let mut slope = Vec::with_capacity(chosen.len());
-    let mut slip = Vec::with_capacity(chosen.len());
-    for s in chosen.iter().map(|&i| &samples[i]) {
+    let mut feats = Vec::with_capacity(samples.len() * d);
+    let mut slope = Vec::with_capacity(samples.len());
+    let mut slip = Vec::with_capacity(samples.len());
+    for s in samples {
         if s.features.len() == d && s.features.iter().all(|v| v.is_finite()) {
             feats.extend_from_slice(&s.features);
             slope.push(s.slope_deg);
@@ -386,8 +376,7 @@ pub fn em_params(params: &Params, scenario: Scenario) -> slipmap_learn::SlipEmPa
     p
 }
 
-/// One training run: warm-started EM from the previous model and a cold EM with restarts; the
-/// lower BIC wins (a warm start alone can stay in an early poor optimum).
+/// One training run on the columns of a sample log ([`train_dataset`]).
 pub(crate) fn train_model(
     params: &Params,
     d: usize,
@@ -401,14 +390,38 @@ pub(crate) fn train_model(
             step: "building the training set",
             source,
         })?;
+    train_dataset(params, &ds, warm)
+}
+
+/// The node's training run on a sample log `log`: on at most `max_train_samples` of it
+/// (crate::training_set, stratified by `warm`'s classes), a cold EM with restarts and, with a
+/// fixed `n_classes`, an EM warm-started from `warm`; the lower BIC wins (a warm start alone can
+/// stay in an early poor optimum).
+pub fn train_dataset(
+    params: &Params,
+    log: &SlipDataset,
+    warm: Option<SlipModel>,
+) -> Result<SlipModel> {
+    let max = params.max_train_samples.max(0) as usize;
+    let chosen = crate::training_set::training_subset(log, max, warm.as_ref());
+    let bounded = (chosen.len() < log.len()).then(|| {
+        tracing::debug!(
+            chosen = chosen.len(),
+            of = log.len(),
+            "training on a bounded subset of the sample log"
+        );
+        log.subset(&chosen)
+    });
+    let ds = bounded.as_ref().unwrap_or(log);
+    let d = ds.n_features();
     let base = em_params(params, Scenario::Automatic);
-    let cold = base.fit(&ds).map_err(|source| PipelineError::Learn {
+    let cold = base.fit(ds).map_err(|source| PipelineError::Learn {
         step: "fitting the model",
         source,
     });
     let warm_fit = match (warm, params.n_classes) {
         (Some(m), k) if k > 0 && m.n_features() == d && m.n_classes() == k as usize => {
-            base.clone().warm_start(Some(m)).fit(&ds).ok()
+            base.clone().warm_start(Some(m)).fit(ds).ok()
         }
         _ => None,
     };

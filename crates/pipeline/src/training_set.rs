@@ -11,14 +11,13 @@
 //!   stratum smaller than its share (a rare terrain, the few steep climbs a curve needs) is kept
 //!   whole and the common ones are thinned evenly in time.
 //!
-//! The sample log itself keeps every sample; only the fit is bounded. The choice is
-//! deterministic: the same log and model give the same subset.
+//! The sample log itself keeps every sample; only the fit is bounded. The choice runs on the
+//! trainer thread ([`crate::train_dataset`], every retrain and the texton refit's) and
+//! is deterministic: the same log and model give the same subset.
 
 use std::collections::BTreeMap;
 
-use slipmap_learn::SlipModel;
-
-use crate::sample::Sample;
+use slipmap_learn::{SlipDataset, SlipModel};
 
 /// Width of a slope band of the stratification (deg).
 pub const SLOPE_BAND_DEG: f64 = 2.5;
@@ -26,8 +25,8 @@ pub const SLOPE_BAND_DEG: f64 = 2.5;
 /// Indices (ascending) of the samples a retrain fits: all of them when there are at most `max`
 /// (or `max` is 0), else the newest `max / 2` and `max - max / 2` older ones stratified by the
 /// class `model` gives each and its slope band.
-pub fn training_subset(samples: &[Sample], max: usize, model: Option<&SlipModel>) -> Vec<usize> {
-    let n = samples.len();
+pub fn training_subset(ds: &SlipDataset, max: usize, model: Option<&SlipModel>) -> Vec<usize> {
+    let n = ds.len();
     if max == 0 || n <= max {
         return (0..n).collect();
     }
@@ -35,16 +34,12 @@ pub fn training_subset(samples: &[Sample], max: usize, model: Option<&SlipModel>
     let older = n - recent;
     let budget = max - recent;
     let mut strata: BTreeMap<(usize, i64), Vec<usize>> = BTreeMap::new();
-    for (i, s) in samples[..older].iter().enumerate() {
+    let model = model.filter(|m| m.n_features() == ds.n_features());
+    for (i, &slope_deg) in ds.slope_deg()[..older].iter().enumerate() {
         let class = model
-            .filter(|m| m.n_features() == s.features.len())
-            .and_then(|m| m.predict(&s.features, s.slope_deg).ok())
+            .and_then(|m| m.predict(ds.features_of(i), slope_deg).ok())
             .map_or(0, |p| p.class);
-        let band = if s.slope_deg.is_finite() {
-            (s.slope_deg / SLOPE_BAND_DEG).floor() as i64
-        } else {
-            i64::MIN
-        };
+        let band = (slope_deg / SLOPE_BAND_DEG).floor() as i64;
         strata.entry((class, band)).or_default().push(i);
     }
     let sizes: Vec<usize> = strata.values().map(Vec::len).collect();
@@ -112,8 +107,9 @@ fn evenly(members: &[usize], q: usize) -> impl Iterator<Item = usize> + '_ {
 mod tests {
     use super::*;
 
-    fn sample(i: usize, slope_deg: f64) -> Sample {
-        Sample::from_columns(i as u64, vec![0.0], slope_deg, 0.0)
+    fn log(slope_deg: Vec<f64>) -> SlipDataset {
+        let n = slope_deg.len();
+        SlipDataset::new(1, vec![0.0; n], slope_deg, vec![0.0; n]).unwrap()
     }
 
     #[test]
@@ -130,22 +126,20 @@ mod tests {
     #[test]
     fn a_long_log_keeps_the_recent_half_and_every_rare_slope() {
         // 10 000 samples on gentle slopes, 40 steep climbs (20-22 deg) early in the log
-        let samples: Vec<Sample> = (0..10_000)
+        let samples = log((0..10_000)
             .map(|i| {
                 let steep = (1000..1040).contains(&i);
-                sample(
-                    i,
-                    if steep {
-                        20.0 + (i % 2) as f64
-                    } else {
-                        (i % 7) as f64 - 3.0
-                    },
-                )
+                if steep {
+                    20.0 + (i % 2) as f64
+                } else {
+                    (i % 7) as f64 - 3.0
+                }
             })
-            .collect();
+            .collect());
         let all = training_subset(&samples, 0, None);
         assert_eq!(all.len(), 10_000);
-        assert_eq!(training_subset(&samples[..1500], 2000, None).len(), 1500);
+        let short = samples.subset(&(0..1500).collect::<Vec<_>>());
+        assert_eq!(training_subset(&short, 2000, None).len(), 1500);
         let sub = training_subset(&samples, 2000, None);
         assert_eq!(sub.len(), 2000);
         assert!(sub.windows(2).all(|w| w[0] < w[1]), "ascending, no repeats");

@@ -80,11 +80,11 @@ impl ViewNoise {
             s.sum_outer = vec![0.0; d * d];
         }
         s.n += 1;
-        for i in 0..d {
-            let di = view[i] - patch[i];
+        let diff: Vec<f64> = view.iter().zip(patch).map(|(v, p)| v - p).collect();
+        for (i, di) in diff.iter().enumerate() {
             s.sum[i] += di;
-            for j in 0..d {
-                s.sum_outer[i * d + j] += di * (view[j] - patch[j]);
+            for (o, dj) in s.sum_outer[i * d..(i + 1) * d].iter_mut().zip(&diff) {
+                *o += di * dj;
             }
         }
         self.generation += 1;
@@ -128,11 +128,19 @@ impl ViewNoise {
         self.bands.iter().map(|b| b.n).collect()
     }
 
-    /// Forgets every pair (a reset, or a featurizer whose features mean something else).
-    pub fn clear(&mut self) {
+    /// Forgets every pair, here and in `data_dir` (`reset`).
+    pub fn forget(&mut self, data_dir: &Path) -> Result<()> {
         self.dim = 0;
         self.bands.clear();
         self.generation += 1;
+        let path = Self::path(data_dir);
+        match std::fs::remove_file(&path) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(PipelineError::File {
+                path: path.display().to_string(),
+                source: e,
+            }),
+            _ => Ok(()),
+        }
     }
 
     /// The file of the sums in `data_dir`.
@@ -163,7 +171,7 @@ impl ViewNoise {
                 })
             }
         };
-        let mut v: Self = serde_json::from_str(&text).map_err(|e| PipelineError::ViewNoise {
+        let v: Self = serde_json::from_str(&text).map_err(|e| PipelineError::ViewNoise {
             path: path.display().to_string(),
             source: e.into(),
         })?;
@@ -178,7 +186,6 @@ impl ViewNoise {
                 source: "sums of the wrong length or not finite".into(),
             });
         }
-        v.generation = 1;
         Ok(Some(v))
     }
 }
@@ -189,40 +196,34 @@ pub(crate) struct BlurredModels {
     /// The model and the sums' generation the cache was built from.
     built_from: Option<(Arc<SlipModel>, u64)>,
     /// One model per band (`None`: the band has too few pairs, or the convolution failed).
-    per_band: Vec<Option<Arc<SlipModel>>>,
+    per_band: Vec<Option<SlipModel>>,
 }
 
 impl BlurredModels {
-    /// The model to classify a view seen at `range_m` with: `base` convolved with the band's
-    /// noise when the band has enough pairs, else `base` itself.
-    pub fn for_range(
-        &mut self,
-        base: &Arc<SlipModel>,
-        noise: &ViewNoise,
-        range_m: f64,
-    ) -> Arc<SlipModel> {
+    /// Rebuilds the per-band models from `base` and `noise` unless they were built from these.
+    pub fn refresh(&mut self, base: &Arc<SlipModel>, noise: &ViewNoise) {
         let fresh = self
             .built_from
             .as_ref()
             .is_some_and(|(m, g)| Arc::ptr_eq(m, base) && *g == noise.generation);
-        if !fresh {
-            self.per_band = (0..noise.bands.len())
-                .map(|b| {
-                    let (mean, cov) = noise.noise(b)?;
-                    match base.with_feature_noise(&mean, &cov) {
-                        Ok(m) => Some(Arc::new(m)),
-                        Err(e) => {
-                            tracing::debug!(band = b, "view noise not applied: {e}");
-                            None
-                        }
-                    }
-                })
-                .collect();
-            self.built_from = Some((base.clone(), noise.generation));
+        if fresh {
+            return;
         }
-        band_of(range_m)
-            .and_then(|b| self.per_band.get(b).cloned().flatten())
-            .unwrap_or_else(|| base.clone())
+        self.per_band = (0..noise.bands.len())
+            .map(|b| {
+                let (mean, cov) = noise.noise(b)?;
+                base.with_feature_noise(&mean, &cov)
+                    .map_err(|e| tracing::debug!(band = b, "view noise not applied: {e}"))
+                    .ok()
+            })
+            .collect();
+        self.built_from = Some((base.clone(), noise.generation));
+    }
+
+    /// The model for a view seen at `range_m`, as of the last [`BlurredModels::refresh`]: the
+    /// base convolved with the band's noise, `None` when the band has none (use the base).
+    pub fn for_range(&self, range_m: f64) -> Option<&SlipModel> {
+        band_of(range_m).and_then(|b| self.per_band.get(b)?.as_ref())
     }
 }
 

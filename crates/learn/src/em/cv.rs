@@ -31,19 +31,6 @@ pub(crate) struct CvChoice {
     pub table: Vec<(usize, f64)>,
 }
 
-/// Rows `idx` of `ds` as a data set.
-fn subset(ds: &SlipDataset, idx: &[usize]) -> Result<SlipDataset> {
-    let d = ds.n_features();
-    let mut f = Vec::with_capacity(idx.len() * d);
-    let (mut y, mut z) = (Vec::with_capacity(idx.len()), Vec::with_capacity(idx.len()));
-    for &i in idx {
-        f.extend_from_slice(ds.features_of(i));
-        y.push(ds.slope_deg()[i]);
-        z.push(ds.slip_pct()[i]);
-    }
-    SlipDataset::new(d, f, y, z)
-}
-
 /// Absolute slip errors (%) of the K-class paper EM on every sample when its block is held out;
 /// `None` when a fold cannot be fitted with K classes.
 fn cv_errors(p: &SlipEmParams, ds: &SlipDataset, k: usize) -> Option<Vec<f64>> {
@@ -57,7 +44,7 @@ fn cv_errors(p: &SlipEmParams, ds: &SlipDataset, k: usize) -> Option<Vec<f64>> {
     for f in 0..CV_FOLDS {
         let (lo, hi) = (f * n / CV_FOLDS, (f + 1) * n / CV_FOLDS);
         let train: Vec<usize> = (0..lo).chain(hi..n).collect();
-        let train = subset(ds, &train).ok()?;
+        let train = ds.subset(&train);
         let model = fold_p.fit(&train).ok()?;
         for (i, e) in err.iter_mut().enumerate().take(hi).skip(lo) {
             let pred = model.predict(ds.features_of(i), ds.slope_deg()[i]).ok()?;

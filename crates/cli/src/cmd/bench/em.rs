@@ -4,7 +4,7 @@
 //! (OPENBLAS_NUM_THREADS=1), and prints the speed ratio. Without python3 + numpy/scipy it
 //! times the Rust EM alone on the Rust simulation.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
@@ -52,7 +52,6 @@ pub fn run(args: Args) -> Result<()> {
         bail!("--repeats must be at least 1");
     }
     let ref_dir = super::python_anchor(&args.py, "time_em.py");
-    let python_ok = ref_dir.is_some();
     let tmp = tempfile_dir()?;
     println!(
         "automatic EM, K=3, d=2, 100 iterations, init = terciles of f0; rayon threads: {}",
@@ -63,8 +62,7 @@ pub fn run(args: Args) -> Result<()> {
         "N", "rust_s", "rust_1thr_s", "python_s", "ratio", "ratio_1thr"
     );
     for &n in &args.n {
-        let (ds, py) = if python_ok {
-            let dir = ref_dir.as_deref().unwrap_or(Path::new("."));
+        let (ds, py) = if let Some(dir) = ref_dir.as_deref() {
             let csv = tmp.join(format!("em_{n}.csv"));
             // the script runs in the reference folder: a relative interpreter path must not
             // be read from there

@@ -12,9 +12,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use slipmap_learn::em::simulate_table1;
-use slipmap_learn::{Scenario, SlipDataset};
-use slipmap_pipeline::training_set::training_subset;
-use slipmap_pipeline::{em_params, Params, Sample};
+use slipmap_learn::SlipDataset;
+use slipmap_pipeline::{train_dataset, Params};
 
 use crate::table::SampleTable;
 
@@ -61,48 +60,24 @@ fn write_table(ds: &SlipDataset, path: &Path) -> Result<()> {
     std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
-/// Reads the table back as the node's samples would hold it.
-fn read_samples(path: &Path) -> Result<Vec<Sample>> {
-    let table = SampleTable::read(path)?;
-    Ok(table
-        .rows
-        .iter()
-        .enumerate()
-        .map(|(i, r)| Sample::from_columns(i as u64, r.features.clone(), r.slope_deg, r.slip_pct))
-        .collect())
-}
-
-/// The node's default training on `samples[chosen]`; returns the chosen K.
-fn fit(params: &Params, samples: &[Sample], chosen: &[usize]) -> Result<usize> {
-    let d = samples.first().map_or(0, |s| s.features.len());
-    let mut feats = Vec::with_capacity(chosen.len() * d);
-    let (mut slope, mut slip) = (Vec::new(), Vec::new());
-    for s in chosen.iter().map(|&i| &samples[i]) {
-        feats.extend_from_slice(&s.features);
-        slope.push(s.slope_deg);
-        slip.push(s.slip_pct);
-    }
-    let ds = SlipDataset::new(d, feats, slope, slip)?;
-    let model = em_params(params, Scenario::Automatic).fit(&ds)?;
-    Ok(model.n_classes())
-}
-
-/// Times reading the table and the default training on all of it or its bounded subset.
+/// Times reading the table and the node's training run on it ([`train_dataset`]), bounded by
+/// `max_train_samples` or on the whole table; returns (seconds, samples fit, K).
 fn time_rust(params: &Params, csv: &Path, bounded: bool) -> Result<(f64, usize, usize)> {
+    let mut params = params.clone();
+    if !bounded {
+        params.max_train_samples = 0;
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(params.trainer_threads.max(1) as usize)
         .build()?;
     pool.install(|| {
         let t = Instant::now();
-        let samples = read_samples(csv)?;
-        let max = if bounded {
-            params.max_train_samples.max(0) as usize
-        } else {
-            0
-        };
-        let chosen = training_subset(&samples, max, None);
-        let k = fit(params, &samples, &chosen)?;
-        Ok((t.elapsed().as_secs_f64(), chosen.len(), k))
+        let table = SampleTable::read(csv)?;
+        let rows: Vec<_> = table.rows.iter().collect();
+        let feats: Vec<Vec<f64>> = rows.iter().map(|r| r.features.clone()).collect();
+        let model = train_dataset(&params, &table.dataset(&rows, &feats)?, None)?;
+        let fit_n = model.summary().n_samples;
+        Ok((t.elapsed().as_secs_f64(), fit_n, model.n_classes()))
     })
 }
 
@@ -133,22 +108,15 @@ fn time_python(
 pub fn run(args: Args) -> Result<()> {
     let params = Params::default();
     let ref_dir = super::python_anchor(&args.py, "em_ref.py");
-    let python_ok = ref_dir.is_some();
     let tmp = std::env::temp_dir().join(format!("slipmap-bench-train-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    let result = sweep(&args, &params, &tmp, ref_dir.as_deref(), python_ok);
+    let result = sweep(&args, &params, &tmp, ref_dir.as_deref());
     let _ = std::fs::remove_dir_all(&tmp);
     result
 }
 
-/// The timed table of `run`, in the temporary folder `tmp`.
-fn sweep(
-    args: &Args,
-    params: &Params,
-    tmp: &Path,
-    ref_dir: Option<&Path>,
-    python_ok: bool,
-) -> Result<()> {
+/// The timed table of `run`, in the temporary folder `tmp`; the Python column when `ref_dir`.
+fn sweep(args: &Args, params: &Params, tmp: &Path, ref_dir: Option<&Path>) -> Result<()> {
     let script = tmp.join("ref_sweep.py");
     std::fs::write(&script, REF_SWEEP_PY).context("writing ref_sweep.py")?;
     println!(
@@ -168,15 +136,15 @@ fn sweep(
             None
         };
         let (bounded_s, fit_n, bounded_k) = time_rust(params, &csv, true)?;
-        let py = match (ref_dir, python_ok) {
-            (Some(dir), true) => Some(time_python(
+        let py = match ref_dir {
+            Some(dir) => Some(time_python(
                 &args.py.python,
                 dir,
                 &script,
                 &csv,
                 params.max_classes,
             )?),
-            _ => None,
+            None => None,
         };
         let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2}"));
         let ratio = |a: Option<f64>, b: Option<f64>| match (a, b) {
