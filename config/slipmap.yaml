@@ -63,6 +63,8 @@ slipmap:
     final_curve_pool_samples: 0.0
     curve_trend: true
     max_extrapolation_deg: 4.0
+    interval_coverage: 0.9
+    cost_quantile: 0.0
     seed: 7
     min_train_samples: 20
     retrain_every_samples: 20

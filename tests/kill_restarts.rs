@@ -4,7 +4,8 @@
 //! random 1.5-14 s (seeded: the points fall during training, sample appends, model snapshot
 //! writes or frame processing), restarts it at once while the data flows, waits for its first
 //! costmap, and kills it again 0-4 s later. After every kill: no sample logged before it is lost,
-//! none is duplicated. The restart-to-first-costmap delays are printed and their median must be
+//! none is duplicated, and the same for the slip-interval calibration pairs (each traversal's
+//! test of its cell's prediction, `calibration.jsonl`). The restart-to-first-costmap delays are printed and their median must be
 //! within 2 s.
 //! `SLIPMAP_KILLS` sets the number of cycles (default 3, as CI runs it; docs/reliability.md
 //! reports a 20-cycle run).
@@ -23,6 +24,7 @@ use std::time::{Duration, Instant};
 use slipmap_msgs::nav_msgs::OccupancyGrid;
 use slipmap_node::dds::qos_latched;
 use slipmap_node::ros2_client;
+use slipmap_pipeline::calibration::Calibration;
 
 const DOMAIN: u16 = 75;
 const DEFAULT_KILLS: usize = 3;
@@ -73,20 +75,39 @@ fn sigkill_at_random_points_loses_no_logged_sample() {
     let costmaps = me.subscribe::<OccupancyGrid>("/slipmap/costmap", qos_latched());
     let mut rng = mutate::Rng::new(0x6b11);
     let mut logged: BTreeSet<u64> = BTreeSet::new();
+    let mut pairs: BTreeSet<(u64, u8)> = BTreeSet::new();
     let mut delays_s = Vec::new();
     // Checks the log after a kill: nothing logged before is lost, nothing is duplicated.
-    let check = |logged: &mut BTreeSet<u64>, kill: usize, when: Duration| {
+    let check = |(logged, pairs): (&mut BTreeSet<u64>, &mut BTreeSet<(u64, u8)>),
+                 kill: usize,
+                 when: Duration| {
+        let (cal, torn) = Calibration::load(&data, 0.9, 0.0).unwrap();
+        // one pair per sample and range band
+        let cal_ids: Vec<(u64, u8)> = cal.pairs().map(|p| (p.sample_id, p.band)).collect();
+        let cal_set: BTreeSet<(u64, u8)> = cal_ids.iter().copied().collect();
+        assert_eq!(cal_set.len(), cal_ids.len(), "kill {kill}: duplicate pairs");
+        let lost: Vec<_> = pairs.difference(&cal_set).collect();
+        assert!(
+            lost.is_empty(),
+            "kill {kill}: calibration pairs {lost:?} lost"
+        );
+        assert!(
+            torn <= 1,
+            "kill {kill}: {torn} unreadable calibration lines"
+        );
+        *pairs = cal_set;
         let ids = common::logged_ids(&data);
         let set: BTreeSet<u64> = ids.iter().copied().collect();
         assert_eq!(set.len(), ids.len(), "kill {kill}: duplicate sample ids");
         let lost: Vec<_> = logged.difference(&set).collect();
         assert!(lost.is_empty(), "kill {kill}: samples {lost:?} lost");
         eprintln!(
-            "kill {kill} after {:.1} s: {} samples logged (+{}), model {:?}",
+            "kill {kill} after {:.1} s: {} samples logged (+{}), model {:?}, {} calibration pairs",
             when.as_secs_f64(),
             ids.len(),
             ids.len() - logged.len(),
-            common::latest_model_version(&data)
+            common::latest_model_version(&data),
+            pairs.len()
         );
         *logged = set;
     };
@@ -110,7 +131,7 @@ fn sigkill_at_random_points_loses_no_logged_sample() {
         std::thread::sleep(first_kill.saturating_sub(started.elapsed()));
         node.0.kill().unwrap(); // SIGKILL
         let _ = node.0.wait();
-        check(&mut logged, 2 * cycle, first_kill);
+        check((&mut logged, &mut pairs), 2 * cycle, first_kill);
         if 2 * cycle + 1 >= kills {
             break;
         }
@@ -127,10 +148,11 @@ fn sigkill_at_random_points_loses_no_logged_sample() {
         std::thread::sleep(second_kill);
         node.0.kill().unwrap(); // SIGKILL
         let _ = node.0.wait();
-        check(&mut logged, 2 * cycle + 1, d + second_kill);
+        check((&mut logged, &mut pairs), 2 * cycle + 1, d + second_kill);
         drop(sim);
     }
     assert!(!logged.is_empty(), "no sample was ever logged");
+    assert!(!pairs.is_empty(), "no traversal ever tested a prediction");
     delays_s.sort_by(f64::total_cmp);
     let median = delays_s.get(delays_s.len() / 2).copied();
     eprintln!(

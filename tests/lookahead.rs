@@ -170,6 +170,26 @@ fn held_out_randomized_worlds_are_predicted_ahead() {
             "seed {}: MAE ahead {mae} vs constant 0 {zero}",
             w["seed"]
         );
+        // The published slip interval (nominal 90 %, calibrated on the traversals) holds most
+        // of what the rover would measure, with a finite width.
+        let (ivc, ivw) = (
+            get("interval_coverage_ahead_pct"),
+            get("interval_width_ahead_pct"),
+        );
+        eprintln!(
+            "seed {}: interval coverage ahead {ivc} %, width {ivw}",
+            w["seed"]
+        );
+        assert!(
+            (60.0..=99.5).contains(&ivc),
+            "seed {}: interval coverage {ivc}",
+            w["seed"]
+        );
+        assert!(
+            ivw > 1.0 && ivw < 80.0,
+            "seed {}: interval width {ivw}",
+            w["seed"]
+        );
         sums.0 += mae;
         sums.1 += zero;
         assert!(

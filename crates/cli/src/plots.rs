@@ -24,11 +24,44 @@ fn colour(k: usize) -> RGBColor {
     PALETTE[k % PALETTE.len()]
 }
 
-/// Writes slip_curves.png, costmap.png and clusters.png into `out`.
+/// Writes slip_curves.png, costmap.png, clusters.png and reliability.png into `out`.
 pub fn write_all(out: &Path, pipeline: &Pipeline, run: &ReplayRun) -> anyhow::Result<()> {
     slip_curves(&out.join("slip_curves.png"), pipeline, run).context("slip_curves.png")?;
     costmap(&out.join("costmap.png"), pipeline, run).context("costmap.png")?;
     clusters(&out.join("clusters.png"), pipeline).context("clusters.png")?;
+    reliability(&out.join("reliability.png"), pipeline).context("reliability.png")?;
+    Ok(())
+}
+
+/// Reliability diagram of the slip intervals on the rover's traversals: nominal coverage (x,
+/// 0..100 %) against the share of traversals the calibrated interval then held (y), with the
+/// diagonal a calibrated interval lies on.
+fn reliability(path: &Path, pipeline: &Pipeline) -> anyhow::Result<()> {
+    let root = BitMapBackend::new(path, (500, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut c = ChartBuilder::on(&root)
+        .margin(15)
+        .build_cartesian_2d(0f64..100f64, 0f64..100f64)?;
+    c.draw_series(std::iter::once(PathElement::new(
+        vec![(0.0, 0.0), (100.0, 100.0)],
+        BLACK.mix(0.4),
+    )))?;
+    for v in [50.0, 80.0, 90.0, 95.0] {
+        c.draw_series(std::iter::once(PathElement::new(
+            vec![(v, 0.0), (v, 100.0)],
+            BLACK.mix(0.1),
+        )))?;
+    }
+    let levels = slipmap_pipeline::calibration::RELIABILITY_LEVELS;
+    if let Some(obs) = pipeline.calibration().reliability_pct() {
+        let pts: Vec<(f64, f64)> = levels.iter().map(|n| 100.0 * n).zip(obs).collect();
+        c.draw_series(std::iter::once(PathElement::new(
+            pts.clone(),
+            colour(2).stroke_width(3),
+        )))?;
+        c.draw_series(pts.iter().map(|p| Circle::new(*p, 5, colour(0).filled())))?;
+    }
+    root.present()?;
     Ok(())
 }
 

@@ -34,7 +34,7 @@
 //! (with `em/pass/soft.rs`) is the fused E-step/statistics pass, `em/mstep.rs` the M-step,
 //! `em/init.rs` the k-means and label starts, `em/select.rs` one class count's fit and the
 //! choice of K, `em/submix.rs` the appearance sub-mixtures, `em/cv.rs` the held-out K choice,
-//! `em/pool.rs` the final-curve pooling.
+//! `em/pool.rs` the final-curve pooling, `em/curve_cov.rs` the curves' coefficient covariance.
 
 // Index loops mirror the matrix formulas of the numeric kernels.
 #![allow(clippy::needless_range_loop)]
@@ -52,7 +52,7 @@ use init::{
     kmeans_core, restart_rng, scaled_features, scaled_features_and_ll_shift, slip_aware_labels,
     slip_residuals, slope_median_residuals, vision_argmax,
 };
-use mstep::{argmax, m_step, MCfg};
+use mstep::{argmax, hard_class, m_step, MCfg};
 use pass::{kernel, run_pass, vision_term, Pass, Stats};
 use select::fit_classes;
 
@@ -86,6 +86,7 @@ macro_rules! dispatch {
     };
 }
 
+mod curve_cov;
 mod cv;
 mod init;
 mod mstep;
@@ -379,6 +380,7 @@ fn to_model(
             theta: params.theta[j * pp..(j + 1) * pp].to_vec(),
             slip_var_pct2: params.s2[j],
             slope_range_deg: None,
+            curve_cov_pct2: None,
         })
         .collect();
     let outlier = params.outlier.map(|w| OutlierModel {
@@ -395,15 +397,8 @@ fn to_model(
     let mut ranges = vec![[f64::INFINITY, f64::NEG_INFINITY]; k];
     let mut post = vec![0.0; k];
     let slope = ds.slope_deg();
-    let slip = ds.slip_pct();
     for i in 0..ds.len() {
-        let j = match assign {
-            Some(a) => a[i],
-            None => {
-                model.responsibilities(ds.features_of(i), slope[i], slip[i], &mut post)?;
-                argmax(k, |j| post[j])
-            }
-        };
+        let j = hard_class(&model, ds, i, assign, &mut post)?;
         if let Some(r) = ranges.get_mut(j) {
             r[0] = r[0].min(slope[i]);
             r[1] = r[1].max(slope[i]);
@@ -498,6 +493,8 @@ pub(crate) fn fit(p: &SlipEmParams, ds: &SlipDataset) -> Result<SlipModel> {
     if p.curve_trend {
         model.set_trend(fit_trend(&prep, p.ridge, ds))?;
     }
+    let covs = curve_cov::curve_covs(p, ds, &model)?;
+    model.set_curve_covs(covs);
     Ok(model)
 }
 

@@ -14,6 +14,7 @@ pub mod metrics;
 pub mod model;
 pub mod nnls;
 pub mod params;
+pub mod predictive;
 
 pub use basis::{Basis, BasisFn, SlopeScaling};
 pub use dataset::{SlipDataset, SlipSample};
@@ -29,6 +30,7 @@ pub use params::{
     ClassCount, ClassSelection, Scenario, SlipEm, SlipEmParams, SlipEmValidParams, MAX_CLASSES,
     MAX_FEATURES,
 };
+pub use predictive::SlipDistribution;
 
 #[cfg(test)]
 mod send_sync {

@@ -13,6 +13,7 @@ use crate::dataset::SlipDataset;
 use crate::error::{LearnError, Result};
 use crate::linalg::{cholesky_in_place, lower_inverse};
 use crate::params::{Scenario, MAX_CLASSES, MAX_FEATURES};
+use crate::predictive::{chi2_quantile, SlipDistribution};
 
 /// Model JSON format version written and read by this build.
 pub const MODEL_FORMAT_VERSION: u32 = 1;
@@ -46,6 +47,11 @@ pub struct TerrainClass {
     /// nearest slope in this range, never extrapolated (`None`: no limit, e.g. older models).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub slope_range_deg: Option<[f64; 2]>,
+    /// Covariance (%^2, row-major n_coefs x n_coefs) of the curve coefficients theta_j: how well
+    /// the class's samples pin its curve down at each slope (`None`: unknown, e.g. older models;
+    /// the predictive interval then has only the residual noise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub curve_cov_pct2: Option<Vec<f64>>,
 }
 
 /// The slip trend shared by all terrains: one least-squares curve fit on every training sample,
@@ -171,6 +177,11 @@ pub struct SlipPrediction {
     /// averaged over P(j|x): 0 within every likely class's range (or below it, where slip
     /// falls), large for an extrapolation uphill.
     pub beyond_range_deg: f64,
+    /// Predictive distribution of the slip (%) the rover would measure on the cell: the
+    /// mixture over P(j|x) (moved towards the class priors when the appearance is unlike every
+    /// class), each class with its residual noise, curve uncertainty at this slope and growing
+    /// spread beyond its driven slopes, and the outlier component.
+    pub distribution: SlipDistribution,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -257,6 +268,44 @@ impl TerrainClass {
     }
 }
 
+/// Floor (slip % per deg) of the rate at which the predictive spread grows beyond a class's
+/// driven slopes (the trend's mean rate when larger): slip keeps changing with slope where no
+/// sample says how.
+const EXTRAPOLATION_SD_MIN: f64 = 0.5;
+
+/// Squared Mahalanobis distance of `x` from `mean` given the inverse Cholesky factor `linv`.
+fn mahalanobis_sq(linv: &[f64], mean: &[f64], x: &[f64], d: usize) -> f64 {
+    let mut maha = 0.0;
+    for i in 0..d {
+        let mut s = 0.0;
+        for k in 0..=i {
+            s += linv[i * d + k] * (x[k] - mean[k]);
+        }
+        maha += s * s;
+    }
+    maha
+}
+
+impl TerrainClass {
+    /// Variance (%^2) of this class's fitted curve value at `slope_deg` from its coefficients'
+    /// uncertainty, `G(y)^T C G(y)` (0 without a covariance).
+    pub fn curve_var_pct2(&self, basis: &Basis, slope_deg: f64) -> f64 {
+        let Some(cov) = &self.curve_cov_pct2 else {
+            return 0.0;
+        };
+        let p = basis.n_coefs();
+        let mut g = [0.0; MAX_COEFS];
+        basis.row(slope_deg, &mut g[..p]);
+        let mut v = 0.0;
+        for r in 0..p {
+            for c in 0..p {
+                v += g[r] * cov[r * p + c] * g[c];
+            }
+        }
+        v.max(0.0)
+    }
+}
+
 impl SlipModel {
     /// Sets (or clears) the shared slip trend; refused when its shape or values are invalid.
     pub fn set_trend(&mut self, trend: Option<SlipTrend>) -> Result<()> {
@@ -283,6 +332,14 @@ impl SlipModel {
         for (c, r) in self.file.classes.iter_mut().zip(ranges) {
             c.slope_range_deg =
                 (r[0].is_finite() && r[1].is_finite() && r[0] <= r[1]).then_some(*r);
+        }
+    }
+
+    /// Sets each class's curve-coefficient covariance (%^2, n_coefs x n_coefs row-major).
+    pub(crate) fn set_curve_covs(&mut self, covs: Vec<Option<Vec<f64>>>) {
+        let p = self.file.basis.n_coefs();
+        for (c, v) in self.file.classes.iter_mut().zip(covs) {
+            c.curve_cov_pct2 = v.filter(|v| v.len() == p * p && v.iter().all(|x| x.is_finite()));
         }
     }
 
@@ -359,6 +416,16 @@ impl SlipModel {
                 .chain(&c.cov)
                 .chain(&c.theta)
                 .all(|v| v.is_finite());
+            let cov_ok = c
+                .curve_cov_pct2
+                .as_ref()
+                .is_none_or(|v| v.len() == p * p && v.iter().all(|x| x.is_finite()));
+            if !cov_ok {
+                return Err(shape(format!(
+                    "class {j}: curve_cov_pct2 must have {} finite values",
+                    p * p
+                )));
+            }
             let prior_ok = c.prior.is_finite() && c.prior >= 0.0;
             let var_ok = c.slip_var_pct2.is_finite() && c.slip_var_pct2 > 0.0;
             if !(finite && prior_ok && var_ok) {
@@ -535,15 +602,7 @@ impl SlipModel {
             .zip(&self.cache)
             .zip(out.iter_mut())
         {
-            let mut maha = 0.0;
-            for i in 0..d {
-                let mut s = 0.0;
-                for k in 0..=i {
-                    s += cc.linv[i * d + k] * (features[k] - c.mean[k]);
-                }
-                maha += s * s;
-            }
-            *o = cc.log_norm - 0.5 * maha;
+            *o = cc.log_norm - 0.5 * mahalanobis_sq(&cc.linv, &c.mean, features, d);
         }
         Ok(())
     }
@@ -610,7 +669,41 @@ impl SlipModel {
             slip_mean_pct: mean,
             slip_std_pct: var.sqrt(),
             beyond_range_deg: beyond,
+            distribution: self.distribution(features, slope_deg, &probs[..k]),
         })
+    }
+
+    /// The predictive slip distribution for features `features` (finite, checked by the
+    /// caller) at `slope_deg`, given their class posterior `probs`. When the features lie
+    /// further from every class than 99.9 % of that class's own samples would (squared
+    /// Mahalanobis distance `m2` above the chi-square point `q`), the class weights move
+    /// towards the priors by `1 - q / m2`: an unfamiliar appearance gets the spread of all
+    /// terrains, not the confidence of the nearest.
+    fn distribution(&self, features: &[f64], slope_deg: f64, probs: &[f64]) -> SlipDistribution {
+        let d = self.n_features();
+        let mut m2_min = f64::INFINITY;
+        for (c, cc) in self.file.classes.iter().zip(&self.cache) {
+            m2_min = m2_min.min(mahalanobis_sq(&cc.linv, &c.mean, features, d));
+        }
+        let q = chi2_quantile(d, 3.090_232);
+        let unfamiliar = if m2_min > q { 1.0 - q / m2_min } else { 0.0 };
+        let basis = &self.file.basis;
+        let trend = self.file.trend.as_ref();
+        let rate = trend
+            .map_or(0.0, |t| t.rate_pct_per_deg)
+            .max(EXTRAPOLATION_SD_MIN);
+        let comps = self.file.classes.iter().zip(probs).map(|(c, &pj)| {
+            let w = (1.0 - unfamiliar) * pj + unfamiliar * c.prior;
+            let edge = c.clamp_slope_deg(slope_deg);
+            let mut var = c.slip_var_pct2 + c.curve_var_pct2(basis, edge);
+            let beyond = (slope_deg - edge).abs();
+            var += (rate * beyond).powi(2);
+            (w, c.slip_at_pct(basis, trend, slope_deg), var.sqrt())
+        });
+        let (ow, range) = self.file.outlier.as_ref().map_or((0.0, [0.0, 0.0]), |o| {
+            (o.weight, [o.slip_min_pct, o.slip_max_pct])
+        });
+        SlipDistribution::new(comps, ow, range)
     }
 
     /// Joint posterior P(j | x, y, z) of a labelled training-style sample (vision and slip,
@@ -704,6 +797,7 @@ mod tests {
                 theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, 5.0],
                 slip_var_pct2: 4.0,
                 slope_range_deg: None,
+                curve_cov_pct2: None,
             },
             TerrainClass {
                 prior: 0.5,
@@ -712,6 +806,7 @@ mod tests {
                 theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, 25.0],
                 slip_var_pct2: 9.0,
                 slope_range_deg: None,
+                curve_cov_pct2: None,
             },
         ];
         SlipModel::build(

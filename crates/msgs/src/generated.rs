@@ -1440,6 +1440,15 @@ pub mod slipmap_msgs {
         #[doc = " `string feature_kind`:"]
         #[doc = " Appearance features in use: ground, ground_colour, rg or texton (\"auto\" until the first image decides)."]
         pub feature_kind: std::string::String,
+        #[doc = " `uint64 interval_pairs`:"]
+        #[doc = " Slip-interval calibration: traversals that tested the prediction made for their cell when"]
+        #[doc = " base_link entered it; the share of them whose measured slip the calibrated interval"]
+        #[doc = " (interval_coverage) then held [%] (NaN before the first); its mean width [% points]."]
+        pub interval_pairs: u64,
+        #[doc = " `float64 interval_coverage_pct`."]
+        pub interval_coverage_pct: f64,
+        #[doc = " `float64 interval_width_pct`."]
+        pub interval_width_pct: f64,
     }
 
     impl Default for TrainingStatus {
@@ -1460,15 +1469,18 @@ pub mod slipmap_msgs {
                 last_log_likelihood: Default::default(),
                 last_training_stamp: Default::default(),
                 feature_kind: Default::default(),
+                interval_pairs: Default::default(),
+                interval_coverage_pct: Default::default(),
+                interval_width_pct: Default::default(),
             }
         }
     }
 
     impl crate::RosMessage for TrainingStatus {
         const TYPE_NAME: &'static str = "slipmap_msgs/msg/TrainingStatus";
-        const SCHEMA_TEXT: &'static str = "# Counters and state of the slipmap online learner.\nstd_msgs/Header header\n\n# True while a training run is in progress; true when training is paused (~/pause_training).\nbool training_active\nbool paused\n\n# Version of the model currently used for prediction (0 = none yet).\nuint32 model_version\n\n# Training samples created, cells in the map, stereo frames processed.\nuint64 n_samples\nuint64 n_cells\nuint64 n_frames\n\n# Dropped inputs by reason (same length arrays, sorted by reason).\nstring[] drop_reasons\nuint64[] drop_counts\n\n# Number of training runs, duration of the last one [s], EM iterations and log-likelihood of it.\nuint32 n_trainings\nfloat64 last_training_s\nuint32 last_iterations\nfloat64 last_log_likelihood\n# Stamp of the end of the last training run.\nbuiltin_interfaces/Time last_training_stamp\n\n# Appearance features in use: ground, ground_colour, rg or texton (\"auto\" until the first image decides).\nstring feature_kind\n================================================================================\nMSG: std_msgs/Header\n# Standard metadata for higher-level stamped data types.\n# This is generally used to communicate timestamped data\n# in a particular coordinate frame.\n\n# Two-integer timestamp that is expressed as seconds and nanoseconds.\nbuiltin_interfaces/Time stamp\n\n# Transform frame with which this data is associated.\nstring frame_id\n================================================================================\nMSG: builtin_interfaces/Time\n# This message communicates ROS Time defined here:\n# https://design.ros2.org/articles/clock_and_time.html\n\n# The seconds component, valid over all int32 values.\nint32 sec\n\n# The nanoseconds component, valid in the range [0, 1e9), to be added to the seconds component.\n# e.g.\n# The time -1.7 seconds is represented as {sec: -2, nanosec: 3e8}\n# The time 1.7 seconds is represented as {sec: 1, nanosec: 7e8}\nuint32 nanosec\n";
+        const SCHEMA_TEXT: &'static str = "# Counters and state of the slipmap online learner.\nstd_msgs/Header header\n\n# True while a training run is in progress; true when training is paused (~/pause_training).\nbool training_active\nbool paused\n\n# Version of the model currently used for prediction (0 = none yet).\nuint32 model_version\n\n# Training samples created, cells in the map, stereo frames processed.\nuint64 n_samples\nuint64 n_cells\nuint64 n_frames\n\n# Dropped inputs by reason (same length arrays, sorted by reason).\nstring[] drop_reasons\nuint64[] drop_counts\n\n# Number of training runs, duration of the last one [s], EM iterations and log-likelihood of it.\nuint32 n_trainings\nfloat64 last_training_s\nuint32 last_iterations\nfloat64 last_log_likelihood\n# Stamp of the end of the last training run.\nbuiltin_interfaces/Time last_training_stamp\n\n# Appearance features in use: ground, ground_colour, rg or texton (\"auto\" until the first image decides).\nstring feature_kind\n\n# Slip-interval calibration: traversals that tested the prediction made for their cell when\n# base_link entered it; the share of them whose measured slip the calibrated interval\n# (interval_coverage) then held [%] (NaN before the first); its mean width [% points].\nuint64 interval_pairs\nfloat64 interval_coverage_pct\nfloat64 interval_width_pct\n================================================================================\nMSG: std_msgs/Header\n# Standard metadata for higher-level stamped data types.\n# This is generally used to communicate timestamped data\n# in a particular coordinate frame.\n\n# Two-integer timestamp that is expressed as seconds and nanoseconds.\nbuiltin_interfaces/Time stamp\n\n# Transform frame with which this data is associated.\nstring frame_id\n================================================================================\nMSG: builtin_interfaces/Time\n# This message communicates ROS Time defined here:\n# https://design.ros2.org/articles/clock_and_time.html\n\n# The seconds component, valid over all int32 values.\nint32 sec\n\n# The nanoseconds component, valid in the range [0, 1e9), to be added to the seconds component.\n# e.g.\n# The time -1.7 seconds is represented as {sec: -2, nanosec: 3e8}\n# The time 1.7 seconds is represented as {sec: 1, nanosec: 7e8}\nuint32 nanosec\n";
         const TYPE_HASH: &'static str =
-            "RIHS01_094c897b7bc34196d2a754083164d7fd7e615074134a142303ba9329b1e1c00a";
+            "RIHS01_2344d95efb874117ec3fa9f2d45e85646a236924f25b27adaf5f541d479558bd";
     }
 
     #[cfg(feature = "ros2")]

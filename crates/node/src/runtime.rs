@@ -738,6 +738,17 @@ fn diagnostics(
         kv("model_version", s.model_version),
         kv("feature_kind", &s.feature_kind),
         kv("view_noise_pairs", pipeline.view_noise().n_pairs()),
+        kv("interval_pairs", s.interval_pairs),
+        kv(
+            "interval_coverage_pct",
+            s.interval_coverage_pct
+                .map_or("n/a".to_string(), |v| format!("{v:.1}")),
+        ),
+        kv(
+            "interval_width_pct",
+            s.interval_width_pct
+                .map_or("n/a".to_string(), |v| format!("{v:.1}")),
+        ),
         kv("trainings", s.n_trainings),
         kv("training_active", s.training_active),
         kv("training_paused", s.paused),

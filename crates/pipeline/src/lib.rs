@@ -5,6 +5,7 @@
 //! The ROS 2 node and `slipmap replay` both feed a [`Pipeline`] with decoded messages in stamp
 //! order ([`Input`]) and publish what it returns ([`Output`]), so replay is the node without DDS.
 
+pub mod calibration;
 pub mod compressed;
 pub mod error;
 mod frames;

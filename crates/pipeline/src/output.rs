@@ -21,13 +21,15 @@ use crate::state::{CellInfo, Status};
 pub const SPEED_FILTER_PERCENT: u8 = 1;
 
 /// Grid-map layers, in publication order.
-pub const GRID_MAP_LAYERS: [&str; 6] = [
+pub const GRID_MAP_LAYERS: [&str; 8] = [
     "slip_mean_pct",
     "slip_std_pct",
     "terrain_class",
     "class_prob",
     "slope_deg",
     "samples",
+    "slip_lo_pct",
+    "slip_hi_pct",
 ];
 
 /// One message to publish.
@@ -195,6 +197,9 @@ impl Output {
             last_log_likelihood: st.log_likelihood,
             last_training_stamp: Time::from_nanos(st.last_training_stamp_ns),
             feature_kind: st.feature_kind.clone(),
+            interval_pairs: st.interval_pairs,
+            interval_coverage_pct: st.interval_coverage_pct.unwrap_or(f64::NAN),
+            interval_width_pct: st.interval_width_pct.unwrap_or(f64::NAN),
         };
         Output {
             topic: params.status_topic.clone(),
@@ -268,20 +273,21 @@ pub fn maps(
     have_model: bool,
     stamp_ns: i64,
 ) -> Vec<Output> {
-    let pred = |c: CellIdx| cells.get(c).and_then(|i| i.prediction);
     // The costmap and the speed mask, what a planner acts on, leave cells whose slope is
     // further above the trained slopes than `max_extrapolation_deg` unknown; the grid map
-    // keeps their extrapolated slip and its spread.
-    let confident =
-        |c: CellIdx| pred(c).filter(|p| p.beyond_range_deg <= params.max_extrapolation_deg);
-    let cost: Vec<i8> = win.raster(|c| {
-        confident(c)
-            .map(|p| slip_to_cost(p.slip_mean_pct))
-            .unwrap_or(-1)
-    });
+    // keeps their extrapolated slip and its spread. They publish `cost_slip_pct`: the mean
+    // slip, or its calibrated `cost_quantile`.
+    let confident = |c: CellIdx| {
+        let info = cells.get(c)?;
+        let p = info.prediction?;
+        (p.beyond_range_deg <= params.max_extrapolation_deg)
+            .then_some(info.cost_slip_pct)
+            .flatten()
+    };
+    let cost: Vec<i8> = win.raster(|c| confident(c).map(slip_to_cost).unwrap_or(-1));
     let speed: Vec<i8> = win.raster(|c| {
         confident(c)
-            .map(|p| slip_to_speed_pct(p.slip_mean_pct, params.stop_slip_pct, params.min_speed_pct))
+            .map(|s| slip_to_speed_pct(s, params.stop_slip_pct, params.min_speed_pct))
             .unwrap_or(-1)
     });
     let _ = have_model;
@@ -340,6 +346,8 @@ pub fn maps(
         layer(&|i| i.prediction.map(|p| p.class_prob)),
         layer(&|i| i.slope_deg),
         layer(&|i| Some(f64::from(i.n_samples))),
+        layer(&|i| i.interval_pct.map(|v| v[0])),
+        layer(&|i| i.interval_pct.map(|v| v[1])),
     ];
     let (cx, cy) = win.centre_in_odom_m();
     let side = n as f64 * win.cell_m;
@@ -405,11 +413,13 @@ mod tests {
             slip_mean_pct: 40.0,
             slip_std_pct: 5.0,
             beyond_range_deg: beyond,
+            distribution: slipmap_learn::SlipDistribution::new([(1.0, 40.0, 5.0)], 0.0, [0.0; 2]),
         };
         let (near, far) = (CellIdx::new(1, 0), CellIdx::new(2, 0));
         for (c, beyond) in [(near, 3.0), (far, 3.5)] {
             let info = cells.get_or_insert_with(c, || CellInfo::new(1.5)).unwrap();
             info.prediction = Some(predict(beyond));
+            info.cost_slip_pct = Some(40.0);
         }
         let win = WindowGeometry {
             centre,

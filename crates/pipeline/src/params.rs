@@ -146,6 +146,13 @@ pub struct Params {
     /// classes were trained on are unknown in the costmap and the speed mask instead of
     /// extrapolated (the grid map keeps the extrapolation; 90: always publish).
     pub max_extrapolation_deg: f64,
+    /// Probability (0..1) of the central slip interval published as the grid map's
+    /// `slip_lo_pct` / `slip_hi_pct` layers, calibrated on the rover's own traversals.
+    pub interval_coverage: f64,
+    /// What the costmap and the speed mask publish per cell: 0 the mean predicted slip, else
+    /// this upper quantile (0.5..1, calibrated like the interval) of the slip, for a cautious
+    /// planner.
+    pub cost_quantile: f64,
     /// Seed of every random number generator in the pipeline.
     pub seed: i64,
     /// Least samples before the first training.
@@ -238,6 +245,8 @@ impl Default for Params {
             final_curve_pool_samples: 0.0,
             curve_trend: true,
             max_extrapolation_deg: 4.0,
+            interval_coverage: 0.9,
+            cost_quantile: 0.0,
             seed: 7,
             min_train_samples: 20,
             retrain_every_samples: 20,
@@ -386,6 +395,18 @@ impl Params {
             "max_extrapolation_deg",
             self.max_extrapolation_deg,
             "in 0..=90",
+        )?;
+        range(
+            self.interval_coverage > 0.0 && self.interval_coverage < 1.0,
+            "interval_coverage",
+            self.interval_coverage,
+            "in (0, 1)",
+        )?;
+        range(
+            self.cost_quantile == 0.0 || (self.cost_quantile >= 0.5 && self.cost_quantile < 1.0),
+            "cost_quantile",
+            self.cost_quantile,
+            "0 (the mean) or an upper quantile in [0.5, 1)",
         )?;
         range(
             pos(self.max_range_m),

@@ -339,6 +339,17 @@ impl Drop for SampleLog {
     }
 }
 
+/// Deletes the file at `path`; a file that is not there is no error.
+pub fn remove_if_present(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(PipelineError::File {
+            path: path.display().to_string(),
+            source: e,
+        }),
+        _ => Ok(()),
+    }
+}
+
 /// Writes `text` to `path` atomically: temporary file in the same folder, fsync, rename.
 pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
     write_atomic_bytes(path, text.as_bytes())

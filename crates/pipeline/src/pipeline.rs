@@ -20,6 +20,7 @@ use slipmap_geometry::slope::heading_rad;
 use slipmap_learn::SlipModel;
 use slipmap_vision::Featurizer;
 
+use crate::calibration::Calibration;
 use crate::error::{PipelineError, Result};
 use crate::frames::{FrameSync, SyncedFrame};
 use crate::input::{DropReason, Input, OdomSample};
@@ -77,6 +78,8 @@ pub struct Pipeline {
     view_noise: ViewNoise,
     /// The model convolved with each band's view noise.
     blurred: BlurredModels,
+    /// The slip intervals' calibration on the traversals so far.
+    calibration: Calibration,
 }
 
 impl Pipeline {
@@ -117,6 +120,7 @@ impl Pipeline {
             filter_info_sent: false,
             view_noise: ViewNoise::default(),
             blurred: BlurredModels::default(),
+            calibration: Calibration::new(params.interval_coverage, params.cost_quantile),
             data_dir: data_dir.to_path_buf(),
             params,
         };
@@ -133,6 +137,23 @@ impl Pipeline {
                 Ok(None) => {}
                 Err(e) => tracing::warn!(
                     "view noise not reloaded (learnt afresh): {}",
+                    crate::refit::error_chain(&e)
+                ),
+            }
+            let (cov, q) = (p.params.interval_coverage, p.params.cost_quantile);
+            match Calibration::load(&p.data_dir, cov, q) {
+                Ok((c, bad)) => {
+                    if bad > 0 {
+                        tracing::warn!(lines = bad, "calibration pairs unreadable (skipped)");
+                        p.drops.add_named("calibration_lines_skipped", bad);
+                    }
+                    if c.n_pairs() > 0 {
+                        tracing::info!(pairs = c.n_pairs(), "reloaded the interval calibration");
+                    }
+                    p.calibration = c;
+                }
+                Err(e) => tracing::warn!(
+                    "interval calibration not reloaded (learnt afresh): {}",
                     crate::refit::error_chain(&e)
                 ),
             }
@@ -165,6 +186,11 @@ impl Pipeline {
             }
         }
         Ok(p)
+    }
+
+    /// The slip intervals' calibration (pairs, coverage so far, levels).
+    pub fn calibration(&self) -> &Calibration {
+        &self.calibration
     }
 
     /// The parameters in use.
@@ -237,6 +263,9 @@ impl Pipeline {
             last_training_stamp_ns: t.last_training_stamp_ns,
             stamp_ns: self.newest_stamp_ns.max(0),
             feature_kind: self.appearance.kind_name().to_string(),
+            interval_pairs: self.calibration.n_pairs(),
+            interval_coverage_pct: self.calibration.coverage_pct(),
+            interval_width_pct: self.calibration.mean_width_pct(),
         }
     }
 
@@ -263,6 +292,7 @@ impl Pipeline {
         self.appearance.clear_samples(&self.data_dir)?;
         self.training.forget_model();
         self.view_noise.forget(&self.data_dir)?;
+        self.calibration.forget(&self.data_dir)?;
         self.reset_map();
         Ok(())
     }
@@ -402,8 +432,20 @@ impl Pipeline {
         let crop = self.appearance.sample_crop(&self.cells, c);
         match made {
             Ok(sample) => {
-                if let Some(info) = self.cells.get(c) {
+                if let Some(info) = self.cells.get_mut(c) {
                     self.view_noise.record_cell(info, &sample.features);
+                    let tests = std::mem::take(&mut info.band_tests);
+                    if !tests.is_empty() {
+                        let dir = &self.data_dir;
+                        let (id, t, z) = (sample.id, sample.stamp_ns, sample.slip_pct);
+                        if let Err(e) = self.calibration.record(dir, id, t, &tests, z) {
+                            self.drops.add_named("calibration_write_failed", 1);
+                            tracing::warn!(
+                                "calibration pair not saved: {}",
+                                crate::refit::error_chain(&e)
+                            );
+                        }
+                    }
                 }
                 self.record_sample(sample, crop, out)
             }
@@ -523,7 +565,9 @@ impl Pipeline {
             .maybe_fit(cells, samples, params, &self.data_dir, drops);
         let model = self.training.model.as_ref();
         let noise = (&self.view_noise, &mut self.blurred);
-        crate::prediction::predict_cells(&mut self.cells, model, noise, self.heading_rad, drops);
+        let scales = (self.calibration.scales(), params.cost_quantile > 0.0);
+        let at = (robot_xy, self.heading_rad);
+        crate::prediction::predict_cells(&mut self.cells, model, noise, scales, at, drops);
         Ok(())
     }
 

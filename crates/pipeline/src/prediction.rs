@@ -4,27 +4,35 @@
 
 use std::sync::Arc;
 
+use nalgebra::Point2;
 use slipmap_geometry::grid::{CellIdx, CellMap};
 use slipmap_learn::SlipModel;
 
+use crate::calibration::{band_of, Scales, BAND_M, N_BANDS};
 use crate::state::{CellInfo, Drops};
 use crate::view_noise::{BlurredModels, ViewNoise};
 
 /// Sets every cell's `slope_deg` (along `heading_rad`, when it has a plane) and `prediction`
 /// (when it also has features and there is a model); a cell known only from a look-ahead view is
 /// classified with the model convolved with its range band's view noise (crate::view_noise).
+/// Each prediction also gets the calibrated interval of its range band from `robot_xy` and,
+/// with `cost_from_quantile`, the slip the costmap publishes at the calibrated `cost_quantile`
+/// (else the mean); the first prediction in each band from its middle on is kept for the
+/// calibration (crate::calibration).
 /// Failed predictions are counted as `prediction_failed`.
 pub(crate) fn predict_cells(
     cells: &mut CellMap<CellInfo>,
     model: Option<&Arc<SlipModel>>,
     (noise, blurred): (&ViewNoise, &mut BlurredModels),
-    heading_rad: f64,
+    (scales, cost_from_quantile): (Scales, bool),
+    (robot_xy, heading_rad): (Point2<f64>, f64),
     drops: &mut Drops,
 ) {
     if let Some(m) = model {
         blurred.refresh(m, noise);
     }
     let mut failed = 0u64;
+    let grid = *cells.grid();
     let keys: Vec<CellIdx> = cells.iter().map(|(k, _)| *k).collect();
     for c in keys {
         let Some(info) = cells.get_mut(c) else {
@@ -42,6 +50,26 @@ pub(crate) fn predict_cells(
             }
             _ => None,
         };
+        let range_m = (grid.centre(c) - robot_xy).norm();
+        let band = band_of(range_m);
+        let Some(p) = info.prediction else {
+            info.interval_pct = None;
+            info.cost_slip_pct = None;
+            continue;
+        };
+        let d = &p.distribution;
+        info.interval_pct = Some(scales.interval_pct(d, band));
+        info.cost_slip_pct = Some(if cost_from_quantile {
+            scales.cost_pct(d, band)
+        } else {
+            p.slip_mean_pct
+        });
+        // the band's test: its prediction from mid-band on the way in (the costmap shows a cell
+        // all the way through a band, refined as it comes closer)
+        let mid_band = range_m < (band as f64 + 0.5) * BAND_M || band == N_BANDS - 1;
+        if mid_band && !info.band_tests.iter().any(|q| usize::from(q.band) == band) {
+            info.band_tests.push(scales.nominal_quantiles(d, band));
+        }
     }
     if failed > 0 {
         drops.add_named("prediction_failed", failed);
@@ -70,6 +98,7 @@ mod tests {
             theta: vec![0.0, 0.0, 0.0, 0.0, 0.0, slip],
             slip_var_pct2: 1.0,
             slope_range_deg: None,
+            curve_cov_pct2: None,
         };
         let classes = vec![class(0.0, 0.04, 5.0), class(3.0, 4.0, 40.0)];
         let m = SlipModel::build(
@@ -140,7 +169,18 @@ mod tests {
 
         let predict =
             |cells: &mut CellMap<CellInfo>, noise: &ViewNoise, blurred: &mut _, drops: &mut _| {
-                predict_cells(cells, Some(&m), (noise, blurred), 0.0, drops)
+                let levels = (
+                    crate::calibration::Calibration::new(0.9, 0.0).scales(),
+                    false,
+                );
+                predict_cells(
+                    cells,
+                    Some(&m),
+                    (noise, blurred),
+                    levels,
+                    (Point2::origin(), 0.0),
+                    drops,
+                )
             };
         // no pairs yet: the model as trained
         let mut noise = ViewNoise::default();
@@ -163,5 +203,80 @@ mod tests {
         predict(&mut cells, &noise, &mut blurred, &mut drops);
         assert!(slip(&cells, far) > 35.0, "{}", slip(&cells, far));
         assert!(drops.counts().is_empty());
+    }
+
+    #[test]
+    fn a_cost_quantile_publishes_costs_at_or_above_the_mean_cell_by_cell() {
+        use crate::calibration::Calibration;
+        use crate::output::{maps, OutputMsg};
+        use crate::params::Params;
+        use crate::raster::WindowGeometry;
+        let grid = CellGrid::new(0.4).unwrap();
+        let mut cells = CellMap::new(grid, 20.0).unwrap();
+        let centre = CellIdx::new(0, 0);
+        cells.recentre_on(centre);
+        // cells from clearly the narrow terrain through ambiguous to clearly the wide one
+        for i in 0..12 {
+            let c = CellIdx::new(i - 6, 1);
+            let info = cells.get_or_insert_with(c, || CellInfo::new(1.5)).unwrap();
+            info.plane = Some(flat());
+            info.view = Some(view(-0.5 + 0.4 * f64::from(i), 1.5));
+        }
+        let m = model();
+        let noise = ViewNoise::default();
+        let mut blurred = BlurredModels::default();
+        let mut drops = Drops::default();
+        let win = WindowGeometry {
+            centre,
+            half_cells: 8,
+            cell_m: 0.4,
+        };
+        let costmap = |cells: &CellMap<CellInfo>, params: &Params| -> Vec<i8> {
+            maps(params, &win, cells, true, 0)
+                .into_iter()
+                .find_map(|o| match o.message {
+                    OutputMsg::Costmap(g) => Some(g.data),
+                    _ => None,
+                })
+                .unwrap()
+        };
+        let mut params = Params::default();
+        let mean = Calibration::new(0.9, 0.0).scales();
+        predict_cells(
+            &mut cells,
+            Some(&m),
+            (&noise, &mut blurred),
+            (mean, false),
+            (Point2::origin(), 0.0),
+            &mut drops,
+        );
+        let at_mean = costmap(&cells, &params);
+        let cautious = Calibration::new(0.9, 0.9).scales();
+        predict_cells(
+            &mut cells,
+            Some(&m),
+            (&noise, &mut blurred),
+            (cautious, true),
+            (Point2::origin(), 0.0),
+            &mut drops,
+        );
+        params.cost_quantile = 0.9;
+        let at_q90 = costmap(&cells, &params);
+        let known: Vec<(i8, i8)> = at_mean
+            .iter()
+            .zip(&at_q90)
+            .filter(|(a, _)| **a >= 0)
+            .map(|(a, b)| (*a, *b))
+            .collect();
+        assert_eq!(known.len(), 12, "{known:?}");
+        assert!(known.iter().all(|(a, b)| b >= a), "{known:?}");
+        // the ambiguous cells' 90 % quantile is the wide terrain's, far above their mean
+        assert!(known.iter().any(|(a, b)| b - a > 10), "{known:?}");
+        for (_, info) in cells.iter() {
+            let p = info.prediction.unwrap();
+            let [lo, hi] = info.interval_pct.unwrap();
+            assert!(lo < p.slip_mean_pct && p.slip_mean_pct < hi);
+            assert!(info.cost_slip_pct.unwrap() >= p.slip_mean_pct - 1e-9);
+        }
     }
 }

@@ -11,6 +11,8 @@ use slipmap_geometry::slope::PlaneFit;
 use slipmap_geometry::PinholeCamera;
 use slipmap_learn::SlipPrediction;
 
+use crate::calibration::NominalQuantiles;
+
 use crate::input::{DropReason, Picture};
 pub use crate::lookahead::CellView;
 
@@ -40,6 +42,14 @@ pub struct CellInfo {
     pub prediction: Option<SlipPrediction>,
     /// Slope (deg) along the current heading, when the plane is known.
     pub slope_deg: Option<f64>,
+    /// Calibrated central slip interval `[lo, hi]` (%) of the latest prediction at
+    /// `interval_coverage` (crate::calibration).
+    pub interval_pct: Option<[f64; 2]>,
+    /// Slip (%) the costmap publishes: the mean, or the calibrated `cost_quantile`.
+    pub cost_slip_pct: Option<f64>,
+    /// The first prediction in each range band from base_link on the way in: what its
+    /// traversal's measured slip tests (crate::calibration).
+    pub(crate) band_tests: Vec<NominalQuantiles>,
     /// Samples this cell produced.
     pub n_samples: u32,
     /// Best look-ahead view so far (ground features at any range up to `max_range_m`).
@@ -57,6 +67,9 @@ impl CellInfo {
             plane: None,
             prediction: None,
             slope_deg: None,
+            interval_pct: None,
+            cost_slip_pct: None,
+            band_tests: Vec::new(),
             n_samples: 0,
             view: None,
             band_views: Vec::new(),
@@ -162,4 +175,10 @@ pub struct Status {
     /// Appearance features in use (`ground`, `ground_colour`, `rg`, `texton`; `auto` until the
     /// first image resolves it).
     pub feature_kind: String,
+    /// Traversals that tested their cell's prediction (crate::calibration).
+    pub interval_pairs: u64,
+    /// Share (%) of them whose slip the calibrated interval then held (None before the first).
+    pub interval_coverage_pct: Option<f64>,
+    /// Mean width (points) of those intervals (None before the first).
+    pub interval_width_pct: Option<f64>,
 }

@@ -133,14 +133,7 @@ impl ViewNoise {
         self.dim = 0;
         self.bands.clear();
         self.generation += 1;
-        let path = Self::path(data_dir);
-        match std::fs::remove_file(&path) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(PipelineError::File {
-                path: path.display().to_string(),
-                source: e,
-            }),
-            _ => Ok(()),
-        }
+        crate::persist::remove_if_present(&Self::path(data_dir))
     }
 
     /// The file of the sums in `data_dir`.

@@ -27,3 +27,10 @@ builtin_interfaces/Time last_training_stamp
 
 # Appearance features in use: ground, ground_colour, rg or texton ("auto" until the first image decides).
 string feature_kind
+
+# Slip-interval calibration: traversals that tested the prediction made for their cell when
+# base_link entered it; the share of them whose measured slip the calibrated interval
+# (interval_coverage) then held [%] (NaN before the first); its mean width [% points].
+uint64 interval_pairs
+float64 interval_coverage_pct
+float64 interval_width_pct

@@ -2,7 +2,8 @@
 //! Table I (unsupervised, automatic, supervised), predicts its `test` split and reports the
 //! mean class error (learnt classes matched to labels by the Hungarian algorithm for the
 //! unsupervised and automatic scenarios), slip MAE and RMSE, and the gap closed by automatic
-//! supervision (docs/DATASETS.md).
+//! supervision (docs/DATASETS.md), and the coverage and width of the model's 90 % slip
+//! interval on the test split (nominal, and calibrated split-conformally on its first half).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -47,6 +48,43 @@ struct Score {
     class_error_pct: f64,
     slip_mae_pct: f64,
     slip_rmse_pct: f64,
+    /// Interval coverage (%) and mean width (points): the model's nominal 90 % interval on every
+    /// test row, and that interval widened by the split-conformal margin of the first half of
+    /// the test rows, on the second half.
+    interval: [f64; 4],
+}
+
+/// Nominal coverage of the 90 % interval.
+const INTERVAL_COVERAGE: f64 = 0.9;
+
+/// `[nominal coverage %, nominal width, calibrated coverage %, calibrated width]` of the
+/// intervals `iv` against the measured slips `z` (rows in table order).
+fn interval_scores(iv: &[[f64; 2]], z: &[f64]) -> [f64; 4] {
+    let n = iv.len().min(z.len());
+    if n < 4 {
+        return [f64::NAN; 4];
+    }
+    let cover = |rows: std::ops::Range<usize>, e: f64| {
+        let m = rows.len() as f64;
+        let (mut hit, mut width) = (0.0, 0.0);
+        for i in rows {
+            let [lo, hi] = iv[i];
+            hit += f64::from(u8::from(lo - e <= z[i] && z[i] <= hi + e));
+            width += hi - lo + 2.0 * e;
+        }
+        (100.0 * hit / m, width / m)
+    };
+    let (nc, nw) = cover(0..n, 0.0);
+    let half = n / 2;
+    let mut s: Vec<f64> = (0..half)
+        .map(|i| (iv[i][0] - z[i]).max(z[i] - iv[i][1]))
+        .collect();
+    s.sort_by(f64::total_cmp);
+    // split-conformal rank: ceil((n + 1) c)-th smallest score
+    let k = ((half as f64 + 1.0) * INTERVAL_COVERAGE).ceil() as usize;
+    let e = s[k.clamp(1, half) - 1];
+    let (cc, cw) = cover(half..n, e);
+    [nc, nw, cc, cw]
 }
 
 /// Runs `slipmap eval`.
@@ -157,6 +195,7 @@ pub fn run(args: Args) -> Result<()> {
                     .with_context(|| format!("run {run}, scenario {sc}"))?;
                 let mut pred_class = Vec::with_capacity(test.len());
                 let mut pred_slip = Vec::with_capacity(test.len());
+                let mut intervals = Vec::with_capacity(test.len());
                 for f in &ftest {
                     let i = pred_class.len();
                     let p = model
@@ -164,6 +203,7 @@ pub fn run(args: Args) -> Result<()> {
                         .with_context(|| format!("run {run}: predicting line {}", test[i].line))?;
                     pred_class.push(p.class);
                     pred_slip.push(p.slip_pct);
+                    intervals.push(p.distribution.interval_pct(INTERVAL_COVERAGE));
                 }
                 let class_error_pct = if !table.has_label {
                     f64::NAN
@@ -176,6 +216,7 @@ pub fn run(args: Args) -> Result<()> {
                     class_error_pct,
                     slip_mae_pct: slip_mae_pct(&slip_truth, &pred_slip),
                     slip_rmse_pct: slip_rmse_pct(&slip_truth, &pred_slip),
+                    interval: interval_scores(&intervals, &slip_truth),
                 });
             }
             Ok(out)
@@ -189,6 +230,8 @@ pub fn run(args: Args) -> Result<()> {
             class_error_pct: mean(s, |x| x.class_error_pct),
             slip_mae_pct: mean(s, |x| x.slip_mae_pct),
             slip_rmse_pct: mean(s, |x| x.slip_rmse_pct),
+            interval: [0, 1, 2, 3]
+                .map(|k| per_run.iter().map(|r| r[s].interval[k]).sum::<f64>() / n_runs),
         })
         .collect();
     let get = |sc: Scenario| scenarios.iter().position(|s| *s == sc).map(|i| means[i]);
@@ -213,18 +256,29 @@ pub fn run(args: Args) -> Result<()> {
         class_text(classes, selection)
     );
     println!(
-        "{:<14} {:>15} {:>12} {:>13}",
-        "scenario", "class_error_%", "slip_mae_%", "slip_rmse_%"
+        "{:<14} {:>15} {:>12} {:>13} {:>22} {:>22}",
+        "scenario",
+        "class_error_%",
+        "slip_mae_%",
+        "slip_rmse_%",
+        "90% interval cov/width",
+        "calibrated cov/width"
     );
     for (sc, m) in scenarios.iter().zip(&means) {
+        let iv = m.interval;
         println!(
-            "{:<14} {:>15.2} {:>12.2} {:>13.2}",
+            "{:<14} {:>15.2} {:>12.2} {:>13.2} {:>13.1} % {:>6.1} {:>13.1} % {:>6.1}",
             sc.name(),
             m.class_error_pct,
             m.slip_mae_pct,
-            m.slip_rmse_pct
+            m.slip_rmse_pct,
+            iv[0],
+            iv[1],
+            iv[2],
+            iv[3]
         );
     }
+    println!("(calibrated: widened by the split-conformal margin of each run's first half of test rows, scored on the second half)");
     if let Some((g_slip, g_class)) = gap {
         println!("gap closed by automatic supervision: slip MAE {g_slip:.1} %, class error {g_class:.1} %");
     }
@@ -241,7 +295,18 @@ pub fn run(args: Args) -> Result<()> {
         for (sc, m) in scenarios.iter().zip(&means) {
             sc_json.insert(
                 sc.name().into(),
-                serde_json::json!({"class_error_pct": num(m.class_error_pct), "slip_mae_pct": num(m.slip_mae_pct), "slip_rmse_pct": num(m.slip_rmse_pct)}),
+                serde_json::json!({
+                    "class_error_pct": num(m.class_error_pct),
+                    "slip_mae_pct": num(m.slip_mae_pct),
+                    "slip_rmse_pct": num(m.slip_rmse_pct),
+                    "interval": {
+                        "nominal_pct": 100.0 * INTERVAL_COVERAGE,
+                        "coverage_pct": num(m.interval[0]),
+                        "mean_width_pct": num(m.interval[1]),
+                        "calibrated_coverage_pct": num(m.interval[2]),
+                        "calibrated_mean_width_pct": num(m.interval[3]),
+                    },
+                }),
             );
         }
         let classes_json = match classes {

@@ -105,6 +105,8 @@ pub fn score_bags(
                     grid_layer(&g, "slope_deg"),
                     grid_layer(&g, "terrain_class"),
                     grid_layer(&g, "slip_mean_pct"),
+                    grid_layer(&g, "slip_lo_pct"),
+                    grid_layer(&g, "slip_hi_pct"),
                 ];
                 layers.insert(g.header.stamp.to_nanos(), l);
             }
@@ -150,7 +152,7 @@ pub fn score_bags(
         match m.decode::<OccupancyGrid>() {
             Ok(g) => {
                 let mut f = costmap_frame(&g, params.cell_m);
-                if let Some([slope, class, slip]) = layers.get(&f.stamp_ns) {
+                if let Some([slope, class, slip, lo, hi]) = layers.get(&f.stamp_ns) {
                     let n = f.slip_pct.len();
                     let finite = |l: &[f32]| -> Vec<Option<f64>> {
                         l.iter()
@@ -162,6 +164,16 @@ pub fn score_bags(
                     }
                     if let Some(l) = slip.as_deref().filter(|l| l.len() == n) {
                         f.grid_slip_pct = finite(l);
+                    }
+                    let (lo, hi) = (lo.as_deref(), hi.as_deref());
+                    if let (Some(lo), Some(hi)) =
+                        (lo.filter(|l| l.len() == n), hi.filter(|l| l.len() == n))
+                    {
+                        f.interval_pct = finite(lo)
+                            .into_iter()
+                            .zip(finite(hi))
+                            .map(|(a, b)| Some([a?, b?]))
+                            .collect();
                     }
                     if let Some(l) = class.as_deref().filter(|l| l.len() == n) {
                         // A class id is a small whole number; anything else is no class.
@@ -238,6 +250,7 @@ pub fn costmap_frame(g: &OccupancyGrid, cell_m: f64) -> CostmapFrame {
         slope_deg: Vec::new(),
         learnt_class: Vec::new(),
         grid_slip_pct: Vec::new(),
+        interval_pct: Vec::new(),
     }
 }
 

@@ -6,6 +6,7 @@
 pub mod breakdown;
 pub mod cells;
 pub mod grid;
+pub mod interval;
 pub mod metrics;
 pub mod register;
 pub mod report;
@@ -64,5 +65,12 @@ Definitions:
 - Per terrain class (truth): MAE, bias, cells and coverage ahead.
 - Baselines on the same known cells: terrain-blind (mean over terrains of the curves at the
   true slope) and constant 0.
+- Slip interval ahead (`interval`): for each known cell ahead with the grid map's
+  slip_lo_pct..slip_hi_pct, the probability that the slip the rover would measure there falls
+  inside: the fraction of the run's samples whose residual (measured slip minus their
+  terrain's unclamped true curve at the true slope along the true heading when the sample was
+  made) added to the cell's unclamped true curve value lands in the interval (the world's slip
+  noise, outlier events and VO error at their real rates). Mean over cells (`coverage_pct`),
+  mean width (`mean_width_pct`), per true terrain.
 Costmaps outside the true pose range, NaN predictions and cells outside the truth grid are
 skipped and counted (`costmaps`, `cells_skipped` in the JSON).";

@@ -237,6 +237,9 @@ pub struct CostmapScore {
     pub supervised_samples: u64,
     /// Samples left out of it (cell outside the truth grid or of unknown terrain).
     pub supervised_samples_unlabelled: u64,
+    /// Coverage of the grid map's slip interval on the cells ahead, against the run's own
+    /// measured-slip noise (crate::score::interval).
+    pub interval: super::interval::IntervalScore,
     /// Per terrain name (truth curves).
     pub per_class: BTreeMap<String, ClassScore>,
     /// Costmap counts.
@@ -334,6 +337,22 @@ impl CostmapScore {
             self.all.cells,
             fmt(self.baselines.terrain_blind.all.mae_pct, false),
             fmt(self.baselines.constant_0.all.mae_pct, false)
+        );
+        let iv = &self.interval;
+        let _ = writeln!(
+            s,
+            "  slip interval ahead: covers {} % of what the rover would measure, mean width {} points ({} cells; noise of {} samples)",
+            fmt(iv.ahead.coverage_pct, false),
+            fmt(iv.ahead.mean_width_pct, false),
+            iv.ahead.cells,
+            iv.noise_samples
+        );
+        let b = &iv.baseline_constant_width;
+        let _ = writeln!(
+            s,
+            "  constant-width band around the mean on the same cells: covers {} % at that width; needs {} points for 90 %",
+            fmt(b.coverage_at_same_width_pct, false),
+            fmt(b.width_for_nominal_pct, false)
         );
         let d = &self.pose_drift;
         let _ = writeln!(

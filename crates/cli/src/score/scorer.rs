@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 
 use super::breakdown::{AheadCell, Breakdown};
 use super::cells::CellRow;
+use super::interval::{BaselineCells, IntervalAcc, IntervalScore, NoiseModel};
 use super::metrics::{percent, ratio, ErrorStats};
 use super::register::{drift, Planar};
 use super::report::{
@@ -49,6 +50,9 @@ pub struct CostmapFrame {
     /// slipmap's predicted slip (%) per cell before the costmap's masking, same layout (the
     /// grid map's `slip_mean_pct` layer); empty when the outputs have no grid map for this stamp.
     pub grid_slip_pct: Vec<Option<f64>>,
+    /// slipmap's slip interval `[lo, hi]` (%) per cell, same layout (the grid map's
+    /// `slip_lo_pct` and `slip_hi_pct` layers); empty without them.
+    pub interval_pct: Vec<Option<[f64; 2]>>,
 }
 
 impl CostmapFrame {
@@ -135,6 +139,9 @@ struct Acc {
     breakdown: Breakdown,
     supervised_samples: u64,
     supervised_samples_unlabelled: u64,
+    interval_ahead: IntervalAcc,
+    interval_by_class: BTreeMap<u8, IntervalAcc>,
+    interval_baseline: BaselineCells,
     drift_sum_m: f64,
     drift_n: u64,
     drift_max_m: f64,
@@ -161,6 +168,8 @@ pub struct Scorer {
     /// (stamp of the newest sample used, curves), in stamp order.
     supervised_online: Vec<(i64, SupervisedCurves)>,
     cell_rows: Option<Vec<CellRow>>,
+    /// Measured-slip residuals of the run's samples, for the interval's coverage.
+    noise: NoiseModel,
     acc: Acc,
 }
 
@@ -191,6 +200,7 @@ impl Scorer {
             supervised: None,
             supervised_online: Vec::new(),
             cell_rows: None,
+            noise: NoiseModel::default(),
             acc,
         }
     }
@@ -234,6 +244,19 @@ impl Scorer {
     ) {
         let mut samples = samples.to_vec();
         samples.sort_by_key(|s| s.0);
+        // The noise of what the rover measures: each sample's slip against its terrain's true
+        // curve at the true slope along the true heading when it left the cell.
+        let residuals = samples
+            .iter()
+            .filter_map(|&(stamp_ns, x, y, _, slip_pct)| {
+                let truth = *self.truth.poses.nearest(stamp_ns).ok()?;
+                let (x, y) = self.registration(stamp_ns, &truth)?.apply(x, y);
+                let c = self.truth.grid.cell(x, y).ok()?;
+                let curve = self.truth.curves.get(c.class_id)?;
+                Some(slip_pct - curve.slip_at(c.slope_along_deg(heading_rad(&truth))))
+            })
+            .collect();
+        self.noise = NoiseModel::new(residuals);
         let labelled: Vec<(i64, LabelledSample)> = samples
             .iter()
             .filter_map(|&(stamp_ns, x, y, slope_deg, slip_pct)| {
@@ -347,6 +370,7 @@ impl Scorer {
             .last()
             .map(|(_, c)| c);
         let cell_rows = &mut self.cell_rows;
+        let noise = &self.noise;
         let a = &mut self.acc;
         a.costmaps.scored += 1;
         for (i, v) in f.slip_pct.iter().enumerate() {
@@ -437,6 +461,17 @@ impl Scorer {
                 });
                 if let Some(s) = supervised_pct {
                     class.supervised_ahead.add_pair(s, t);
+                }
+                let interval = f.interval_pct.get(i).copied().flatten();
+                if let Some([lo, hi]) = interval {
+                    let raw = curve.slip_at(slope);
+                    if let Some(p) = noise.prob_inside(raw, lo, hi) {
+                        a.interval_ahead.add(p, hi - lo);
+                        let k = a.interval_by_class.entry(cell.class_id).or_default();
+                        k.add(p, hi - lo);
+                        let mean = f.grid_slip_pct.get(i).copied().flatten().unwrap_or(pred);
+                        a.interval_baseline.add(raw, mean);
+                    }
                 }
                 a.breakdown.add(&AheadCell {
                     range_m,
@@ -559,6 +594,17 @@ impl Scorer {
             },
             supervised_samples: a.supervised_samples,
             supervised_samples_unlabelled: a.supervised_samples_unlabelled,
+            interval: IntervalScore::new(
+                &a.interval_ahead,
+                &a.interval_by_class,
+                |k| {
+                    self.truth
+                        .curves
+                        .get(k)
+                        .map_or_else(|| k.to_string(), |c| c.name.clone())
+                },
+                (&self.noise, &a.interval_baseline),
+            ),
             per_class,
             costmaps: a.costmaps,
             images: a.images,

@@ -81,6 +81,7 @@ fn costmap(stamp_ns: i64, known: &[(i32, i32, f64)]) -> CostmapFrame {
         slope_deg: Vec::new(),
         learnt_class: Vec::new(),
         grid_slip_pct: Vec::new(),
+        interval_pct: Vec::new(),
     }
 }
 

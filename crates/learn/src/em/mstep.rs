@@ -2,8 +2,10 @@
 //! pass statistics.
 
 use super::{Params, Prepared, Stats, OUTLIER_MAX, OUTLIER_MIN, WEIGHT_EPS};
+use crate::dataset::SlipDataset;
 use crate::error::{LearnError, Result};
 use crate::linalg::{cholesky_in_place, cholesky_solve};
+use crate::model::SlipModel;
 use crate::nnls::nnls_gram;
 use crate::params::SlipEmParams;
 
@@ -31,6 +33,23 @@ impl MCfg {
 /// Index of the largest of `n` values `v(i)` (the first on ties).
 pub(super) fn argmax(n: usize, v: impl Fn(usize) -> f64) -> usize {
     (0..n).fold(0, |b, j| if v(j) > v(b) { j } else { b })
+}
+
+/// The class of sample `i` of `ds`: `given[i]` when labels are given, else the argmax of
+/// `model`'s joint posterior (vision and slip), with `post` (n_classes slots) as scratch.
+pub(super) fn hard_class(
+    model: &SlipModel,
+    ds: &SlipDataset,
+    i: usize,
+    given: Option<&[usize]>,
+    post: &mut [f64],
+) -> Result<usize> {
+    if let Some(l) = given {
+        return Ok(l[i]);
+    }
+    let (slope, slip) = (ds.slope_deg()[i], ds.slip_pct()[i]);
+    model.responsibilities(ds.features_of(i), slope, slip, post)?;
+    Ok(argmax(model.n_classes(), |j| post[j]))
 }
 
 pub(super) fn m_step(

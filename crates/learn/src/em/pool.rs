@@ -8,7 +8,7 @@
 //! its own level (the M-step's pooling, `curve_pool_samples`, applied to this one fit only). A
 //! class driven on 10 samples borrows most of its shape; one driven on 300 keeps its own.
 
-use super::{argmax, m_step, params_from_model, run_pass, MCfg, Pass, Prepared};
+use super::{hard_class, m_step, params_from_model, run_pass, MCfg, Pass, Prepared};
 use crate::dataset::SlipDataset;
 use crate::error::Result;
 use crate::model::SlipModel;
@@ -29,20 +29,13 @@ pub(super) fn pool_final_curves(
     if k < 2 || p.final_curve_pool_samples <= 0.0 {
         return Ok(());
     }
-    let (slope, slip) = (ds.slope_deg(), ds.slip_pct());
     let mut post = vec![0.0; k];
     let mut labels = Vec::with_capacity(ds.len());
     let mut counts = vec![0usize; k];
     let given = ds.labels().filter(|_| p.scenario == Scenario::Supervised);
     for i in 0..ds.len() {
         // The supervised scenario's classes are its labels; the others' the joint posterior's.
-        let j = match given {
-            Some(l) => l[i],
-            None => {
-                model.responsibilities(ds.features_of(i), slope[i], slip[i], &mut post)?;
-                argmax(k, |j| post[j])
-            }
-        };
+        let j = hard_class(model, ds, i, given, &mut post)?;
         if j >= k {
             return Ok(());
         }

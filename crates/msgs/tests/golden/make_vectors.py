@@ -3,7 +3,7 @@
 
 Run from anywhere (needs rosbags==0.11.9 and mcap-ros2-support==0.6.0):
 
-    /work/venv-msgs/bin/python crates/msgs/tests/golden/make_vectors.py
+    /work/venv-msgs/bin/python crates/msgs/tests/golden/make_vectors.py   (or any venv with both, e.g. .venv)
 
 What it does:
 1. Checks that every standard .msg text in the workspace msgs/ folder has the same fields (names,
@@ -233,7 +233,8 @@ VECTORS = [
         "drop_reasons": ["no_features", "slow"], "drop_counts": [4, 11],
         "n_trainings": 5, "last_training_s": 0.75, "last_iterations": 37,
         "last_log_likelihood": -345.5, "last_training_stamp": t(40, 0),
-        "feature_kind": "ground"}),
+        "feature_kind": "ground", "interval_pairs": 64, "interval_coverage_pct": 89.0625,
+        "interval_width_pct": 17.5}),
     ("slipmap_msgs/msg/TerrainCurves", {
         "header": hdr(0, 0, "odom"), "curves": [curve("sand", 3, 4), curve("asphalt", 2, 0)]}),
 ]

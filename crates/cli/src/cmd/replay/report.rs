@@ -96,11 +96,42 @@ pub fn build_report(
         "drops": st.drops,
         "features": st.feature_kind,
         "view_noise_pairs_per_band": pipeline.view_noise().pairs_per_band(),
+        "interval": interval_json(pipeline),
         "plots": {
             "slip_curves.png": "left: measured slip (%, y, -20..100) vs slope (deg, x, -20..20) per sample, coloured by learnt class, with the learnt curves; right: the same samples coloured by true terrain with the true curves",
             "costmap.png": "left: predicted slip of the final window (0 % black .. 100 % white, unknown blue); right: true slip-curve value at the true slope per cell, same scale, odom x to the right, y up",
             "clusters.png": "appearance features (f0 on x, f1 on y) of every sample, coloured by learnt class, with each class's mean",
+            "reliability.png": "reliability diagram of the slip intervals on the rover's traversals: nominal coverage (x, 0..100 %; grey lines at 50, 80, 90, 95) against the share of traversals whose measured slip the calibrated interval in use held (y, 0..100 %), the diagonal is calibrated",
         },
+    })
+}
+
+/// The slip intervals tested on the rover's own traversals (prequential: each traversal against
+/// the calibrated interval in use when base_link entered its cell).
+fn interval_json(pipeline: &Pipeline) -> serde_json::Value {
+    let c = pipeline.calibration();
+    let levels = slipmap_pipeline::calibration::RELIABILITY_LEVELS;
+    let reliability = c.reliability_pct().map(|r| {
+        levels
+            .iter()
+            .zip(r)
+            .map(|(n, o)| json!({"nominal_pct": round(100.0 * n, 1), "observed_pct": round(o, 2)}))
+            .collect::<Vec<_>>()
+    });
+    json!({
+        "nominal_pct": round(100.0 * pipeline.params().interval_coverage, 1),
+        "traversals": c.n_pairs(),
+        "coverage_pct": c.coverage_pct().map(|v| round(v, 2)),
+        "uncalibrated_coverage_pct": c.nominal_coverage_pct().map(|v| round(v, 2)),
+        "mean_width_pct": c.mean_width_pct().map(|v| round(v, 2)),
+        "reliability": reliability,
+        "by_range_band": c.by_band().iter().map(|b| json!({
+            "min_m": b.band as f64 * slipmap_pipeline::calibration::BAND_M,
+            "traversals": b.traversals,
+            "coverage_pct": b.coverage_pct.map(|v| round(v, 2)),
+            "mean_width_pct": b.mean_width_pct.map(|v| round(v, 2)),
+            "margin_pct": round(b.margin_pct, 2),
+        })).collect::<Vec<_>>(),
     })
 }
 

@@ -86,6 +86,17 @@ pub struct WorldRow {
     pub ratio_to_terrain_blind: Option<f64>,
     /// Coverage ahead (%).
     pub coverage_ahead_pct: Option<f64>,
+    /// Probability (%) that the slip the rover would measure falls in the published interval,
+    /// mean over the known cells ahead (`costmap.interval.coverage_pct`).
+    pub interval_coverage_ahead_pct: Option<f64>,
+    /// Mean width (points) of the interval on the cells ahead.
+    pub interval_width_ahead_pct: Option<f64>,
+    /// Share (%) of the rover's traversals whose slip the interval in use held (prequential).
+    pub interval_traversal_coverage_pct: Option<f64>,
+    /// Coverage (%) ahead of a constant-width band of the same mean width around the mean.
+    pub interval_constant_band_coverage_pct: Option<f64>,
+    /// Width (points) a constant band around the mean needs for 90 % ahead (chosen with the truth).
+    pub interval_constant_band_width_pct: Option<f64>,
     /// Replay speed (multiple of real time).
     pub realtime_factor: Option<f64>,
     /// Median frame cost (ms).
@@ -156,6 +167,16 @@ impl WorldRow {
                 },
             );
         self.coverage_ahead_pct = f64_at(r, &["costmap", "ahead", "coverage_pct"]);
+        self.interval_coverage_ahead_pct = f64_at(r, &["costmap", "interval", "coverage_pct"]);
+        self.interval_width_ahead_pct = f64_at(r, &["costmap", "interval", "mean_width_pct"]);
+        self.interval_traversal_coverage_pct = f64_at(r, &["interval", "coverage_pct"]);
+        let band = ["costmap", "interval", "baseline_constant_width"];
+        self.interval_constant_band_coverage_pct = f64_at(
+            r,
+            &[band[0], band[1], band[2], "coverage_at_same_width_pct"],
+        );
+        self.interval_constant_band_width_pct =
+            f64_at(r, &[band[0], band[1], band[2], "width_for_nominal_pct"]);
         self.realtime_factor = f64_at(r, &["realtime_factor"]);
         self.frame_ms_median = f64_at(r, &["frame_ms_median"]);
     }
@@ -231,6 +252,16 @@ pub struct Summary {
     pub coverage_ahead_pct: Stat,
     /// Slope RMS (deg).
     pub slope_rms_deg: Stat,
+    /// Interval coverage ahead (%).
+    pub interval_coverage_ahead_pct: Stat,
+    /// Interval width ahead (points).
+    pub interval_width_ahead_pct: Stat,
+    /// Interval coverage of the traversals (%).
+    pub interval_traversal_coverage_pct: Stat,
+    /// Constant band of the same width: coverage ahead (%).
+    pub interval_constant_band_coverage_pct: Stat,
+    /// Constant band: width for 90 % ahead (points).
+    pub interval_constant_band_width_pct: Stat,
     /// Target counts.
     pub targets: Targets,
 }
@@ -266,6 +297,11 @@ impl Summary {
             ratio_to_terrain_blind: ratio,
             coverage_ahead_pct: stat(|r| r.coverage_ahead_pct),
             slope_rms_deg: stat(|r| r.slope_rms_deg),
+            interval_coverage_ahead_pct: stat(|r| r.interval_coverage_ahead_pct),
+            interval_width_ahead_pct: stat(|r| r.interval_width_ahead_pct),
+            interval_traversal_coverage_pct: stat(|r| r.interval_traversal_coverage_pct),
+            interval_constant_band_coverage_pct: stat(|r| r.interval_constant_band_coverage_pct),
+            interval_constant_band_width_pct: stat(|r| r.interval_constant_band_width_pct),
             targets: Targets {
                 worlds: rows.len(),
                 ratio_le_0_6: count(&ratio_ok),
@@ -287,7 +323,7 @@ impl Summary {
             self.worlds - self.failed,
             self.failed
         );
-        let lines: [(&str, &Stat); 8] = [
+        let lines: [(&str, &Stat); 13] = [
             ("MAE ahead %", &self.mae_ahead_pct),
             ("terrain-blind %", &self.terrain_blind_ahead_pct),
             ("constant 0 %", &self.constant_0_ahead_pct),
@@ -296,6 +332,14 @@ impl Summary {
             ("ratio", &self.ratio_to_terrain_blind),
             ("coverage %", &self.coverage_ahead_pct),
             ("slope RMS deg", &self.slope_rms_deg),
+            ("interval cov. %", &self.interval_coverage_ahead_pct),
+            ("interval width", &self.interval_width_ahead_pct),
+            ("interval trav. %", &self.interval_traversal_coverage_pct),
+            (
+                "const. band cov %",
+                &self.interval_constant_band_coverage_pct,
+            ),
+            ("const. band w 90", &self.interval_constant_band_width_pct),
         ];
         for (name, st) in lines {
             let _ = writeln!(
@@ -345,7 +389,7 @@ fn fmt_u(v: Option<u64>) -> String {
 pub fn header() -> String {
     format!(
         "{:>5} {:<5} {:>9} {:>6} {:>5} {:>5} {:>5} {:<13} {:>5} {:>4} {:>6} {:>6} {:>6} {:>6} \
-         {:>6} {:>6} {:>6} {:>6} {:>5} {:>5} {:>6}",
+         {:>6} {:>6} {:>6} {:>6} {:>5} {:>5} {:>6} {:>5} {:>5}",
         "seed",
         "enc",
         "WxH",
@@ -366,7 +410,9 @@ pub fn header() -> String {
         "ratio",
         "cov%",
         "rt",
-        "frame"
+        "frame",
+        "ivc%",
+        "ivw"
     )
 }
 
@@ -389,7 +435,7 @@ pub fn row_line(r: &WorldRow) -> String {
     }
     let _ = write!(
         s,
-        " {:<13} {:>5} {:>4} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>5} {:>5} {:>6}",
+        " {:<13} {:>5} {:>4} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>5} {:>5} {:>6} {:>5} {:>5}",
         r.features.as_deref().unwrap_or("n/a"),
         fmt_u(r.samples),
         fmt_u(r.models),
@@ -404,6 +450,8 @@ pub fn row_line(r: &WorldRow) -> String {
         fmt(r.coverage_ahead_pct, 1),
         fmt(r.realtime_factor, 1),
         fmt(r.frame_ms_median, 1),
+        fmt(r.interval_coverage_ahead_pct, 1),
+        fmt(r.interval_width_ahead_pct, 1),
     );
     s
 }
