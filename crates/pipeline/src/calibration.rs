@@ -4,11 +4,11 @@
 //! As a cell comes closer, the pipeline keeps the prediction made for it in each 1 m range band
 //! from base_link when it is mid-band (the first at most half a band in; [`NominalQuantiles`]):
 //! the costmap shows a cell all through a band, refined on the way, so the band's middle
-//! stands for it (its entry, the worst, over-covered: held-out seeds 1000-1008 at 240 s,
-//! 92.9 % ahead for a nominal 90 %); when base_link's traverse of the cell
-//! becomes a sample, the measured slip tests every one of them: a prediction from 5 m ahead is as
-//! much a prediction "before the wheels reached it" as one from 1 m, and a worse one (stereo
-//! slope and appearance are noisier far away). The test is a conformal score: with the
+//! stands for it (its entry, the worst, over-covered: held-out seeds 1000-1009 at 240 s,
+//! 92.0 % ahead, mean width 24.1 points, against 91.7 %, 23.3 mid-band); when base_link's
+//! traverse of the cell becomes a sample, the measured slip tests every one of them: a
+//! prediction from 5 m ahead is as much a prediction "before the wheels reached it" as one
+//! from 1 m, and a worse one (stereo slope and appearance are noisier far away). The test is a conformal score: with the
 //! prediction's nominal central interval `[lo, hi]` at coverage `c` (the model's predictive
 //! distribution, [`slipmap_learn::SlipDistribution`]), `s = max(lo - z, z - hi)` (points;
 //! `s <= 0` exactly when the nominal interval holds the slip `z`). A cell's published interval
