@@ -150,8 +150,8 @@ pub struct Params {
     /// `slip_lo_pct` / `slip_hi_pct` layers, calibrated on the rover's own traversals.
     pub interval_coverage: f64,
     /// What the costmap and the speed mask publish per cell: 0 the mean predicted slip, else
-    /// this upper quantile (0.5..1, calibrated like the interval) of the slip, for a cautious
-    /// planner.
+    /// this upper quantile (0.5..1, calibrated like the interval, never below the mean) of the
+    /// slip, for a cautious planner.
     pub cost_quantile: f64,
     /// Seed of every random number generator in the pipeline.
     pub seed: i64,

@@ -60,7 +60,9 @@ pub(crate) fn predict_cells(
         let d = &p.distribution;
         info.interval_pct = Some(scales.interval_pct(d, band));
         info.cost_slip_pct = Some(if cost_from_quantile {
-            scales.cost_pct(d, band)
+            // an upper quantile for a cautious planner: never below the expected slip, even
+            // where the calibration narrows an upper tail the model drew too wide
+            scales.cost_pct(d, band).max(p.slip_mean_pct)
         } else {
             p.slip_mean_pct
         });
@@ -278,5 +280,18 @@ mod tests {
             assert!(lo < p.slip_mean_pct && p.slip_mean_pct < hi);
             assert!(info.cost_slip_pct.unwrap() >= p.slip_mean_pct - 1e-9);
         }
+        // a calibration that narrows the upper tail a lot still publishes the mean at least
+        let mut narrowed = cautious;
+        narrowed.cost = [-50.0; crate::calibration::N_BANDS];
+        predict_cells(
+            &mut cells,
+            Some(&m),
+            (&noise, &mut blurred),
+            (narrowed, true),
+            (Point2::origin(), 0.0),
+            &mut drops,
+        );
+        let at_narrowed = costmap(&cells, &params);
+        assert_eq!(at_narrowed, at_mean);
     }
 }
