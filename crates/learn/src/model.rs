@@ -652,9 +652,11 @@ impl SlipModel {
         let mut second = 0.0;
         let mut curve_class = 0.0;
         let mut beyond = 0.0;
+        let mut curves = [0.0; MAX_CLASSES];
         for (j, c) in self.file.classes.iter().enumerate() {
             beyond += probs[j] * (slope_deg - c.clamp_slope_deg(slope_deg)).max(0.0);
             let s = c.slip_at_pct(&self.file.basis, self.file.trend.as_ref(), slope_deg);
+            curves[j] = s;
             if j == class {
                 curve_class = s;
             }
@@ -669,7 +671,7 @@ impl SlipModel {
             slip_mean_pct: mean,
             slip_std_pct: var.sqrt(),
             beyond_range_deg: beyond,
-            distribution: self.distribution(features, slope_deg, &probs[..k]),
+            distribution: self.distribution(features, slope_deg, &probs[..k], &curves[..k]),
         })
     }
 
@@ -678,8 +680,15 @@ impl SlipModel {
     /// further from every class than 99.9 % of that class's own samples would (squared
     /// Mahalanobis distance `m2` above the chi-square point `q`), the class weights move
     /// towards the priors by `1 - q / m2`: an unfamiliar appearance gets the spread of all
-    /// terrains, not the confidence of the nearest.
-    fn distribution(&self, features: &[f64], slope_deg: f64, probs: &[f64]) -> SlipDistribution {
+    /// terrains, not the confidence of the nearest. `curves` are the classes' curve values at
+    /// `slope_deg` (computed once by `predict`).
+    fn distribution(
+        &self,
+        features: &[f64],
+        slope_deg: f64,
+        probs: &[f64],
+        curves: &[f64],
+    ) -> SlipDistribution {
         let d = self.n_features();
         let mut m2_min = f64::INFINITY;
         for (c, cc) in self.file.classes.iter().zip(&self.cache) {
@@ -688,18 +697,26 @@ impl SlipModel {
         let q = chi2_quantile(d, 3.090_232);
         let unfamiliar = if m2_min > q { 1.0 - q / m2_min } else { 0.0 };
         let basis = &self.file.basis;
-        let trend = self.file.trend.as_ref();
-        let rate = trend
+        let rate = self
+            .file
+            .trend
+            .as_ref()
             .map_or(0.0, |t| t.rate_pct_per_deg)
             .max(EXTRAPOLATION_SD_MIN);
-        let comps = self.file.classes.iter().zip(probs).map(|(c, &pj)| {
-            let w = (1.0 - unfamiliar) * pj + unfamiliar * c.prior;
-            let edge = c.clamp_slope_deg(slope_deg);
-            let mut var = c.slip_var_pct2 + c.curve_var_pct2(basis, edge);
-            let beyond = (slope_deg - edge).abs();
-            var += (rate * beyond).powi(2);
-            (w, c.slip_at_pct(basis, trend, slope_deg), var.sqrt())
-        });
+        let comps = self
+            .file
+            .classes
+            .iter()
+            .zip(probs)
+            .zip(curves)
+            .map(|((c, &pj), &curve)| {
+                let w = (1.0 - unfamiliar) * pj + unfamiliar * c.prior;
+                let edge = c.clamp_slope_deg(slope_deg);
+                let mut var = c.slip_var_pct2 + c.curve_var_pct2(basis, edge);
+                let beyond = (slope_deg - edge).abs();
+                var += (rate * beyond).powi(2);
+                (w, curve, var.sqrt())
+            });
         let (ow, range) = self.file.outlier.as_ref().map_or((0.0, [0.0, 0.0]), |o| {
             (o.weight, [o.slip_min_pct, o.slip_max_pct])
         });

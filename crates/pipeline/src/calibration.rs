@@ -444,9 +444,8 @@ impl Calibration {
     fn update_scales(&mut self) {
         let mut s = self.scales;
         let q = s.cost_quantile;
-        let pooled_rel = RELIABILITY_LEVELS.map(|c| (c, 0.0));
         let pooled_rel: Vec<f64> = (0..4)
-            .map(|i| self.margin(None, i, pooled_rel[i].0, 0.0))
+            .map(|i| self.margin(None, i, RELIABILITY_LEVELS[i], 0.0))
             .collect();
         let pooled_iv = self.margin(None, 4, s.coverage, 0.0);
         let pooled_cost = if q > 0.0 {
