@@ -9,21 +9,7 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use common::{output_ok, shared_data, slipmap_bin, workspace_root};
-
-/// True when the test may skip for want of ../shared (never under CI=true).
-fn skip_without_shared() -> bool {
-    if shared_data().is_some() {
-        return false;
-    }
-    let ci = std::env::var("CI").map(|v| v == "true").unwrap_or(false);
-    assert!(
-        !ci,
-        "../shared/data not found under CI=true (the randomized worlds' photos)"
-    );
-    eprintln!("skipping: ../shared/data not found (the randomized worlds' photos)");
-    true
-}
+use common::{output_ok, shared_data, skip_without_shared, slipmap_bin, workspace_root};
 
 fn bench(tmp: &Path, extra: &[&str]) -> (serde_json::Value, String) {
     let json_path = tmp.join("worlds.json");
@@ -52,7 +38,7 @@ fn bench(tmp: &Path, extra: &[&str]) -> (serde_json::Value, String) {
 
 #[test]
 fn bench_worlds_one_short_world() {
-    if skip_without_shared() {
+    if skip_without_shared("the randomized worlds' photos") {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();

@@ -9,24 +9,10 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use common::{output_ok, shared_data, simulate, slipmap_bin};
+use common::{output_ok, simulate, skip_without_shared, slipmap_bin};
 
 /// Simulated seconds: the tiny world's 11 m drive takes about 18 s, then the rover stands.
 const SIM_SECONDS: &str = "30";
-
-/// True when the test may skip for want of ../shared (never under CI=true).
-fn skip_without_shared() -> bool {
-    if shared_data().is_some() {
-        return false;
-    }
-    let ci = std::env::var("CI").map(|v| v == "true").unwrap_or(false);
-    assert!(
-        !ci,
-        "../shared/data not found under CI=true (the tiny world's textures)"
-    );
-    eprintln!("skipping: ../shared/data not found (the tiny world's textures)");
-    true
-}
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -46,7 +32,7 @@ fn finite(v: &serde_json::Value, key: &str) -> f64 {
 
 #[test]
 fn replay_scores_its_costmaps_and_score_agrees() {
-    if skip_without_shared() {
+    if skip_without_shared("the tiny world's textures") {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();

@@ -23,6 +23,18 @@ pub fn shared_data() -> Option<PathBuf> {
     p.is_dir().then_some(p)
 }
 
+/// True when a test may skip for want of `../shared/data` (`what` says what it needs from
+/// it), with a message; under `CI=true` a missing folder panics instead.
+pub fn skip_without_shared(what: &str) -> bool {
+    if shared_data().is_some() {
+        return false;
+    }
+    let ci = std::env::var("CI").map(|v| v == "true").unwrap_or(false);
+    assert!(!ci, "../shared/data not found under CI=true ({what})");
+    eprintln!("skipping: ../shared/data not found ({what})");
+    true
+}
+
 /// The Python interpreter with the interop packages (`SLIPMAP_PYTHON`, set by tests/run.sh).
 /// Under CI (`CI=true`) a missing interpreter is an error; elsewhere `Ok(None)` and the caller skips.
 pub fn interop_python() -> Result<Option<PathBuf>, String> {

@@ -51,6 +51,8 @@ enum Command {
     Node(cmd::node::Args),
     /// Benchmarks that print speed ratios against their named anchors.
     Bench(cmd::bench::Args),
+    /// Closed loop: drive to goals planning with no slip, slipmap's costmap, or the true slip.
+    Drive(cmd::drive::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -70,6 +72,7 @@ fn main() -> std::process::ExitCode {
         Command::Play(a) => cmd::play::run(a),
         Command::Node(a) => cmd::node::run(a),
         Command::Bench(a) => cmd::bench::run(a),
+        Command::Drive(a) => cmd::drive::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

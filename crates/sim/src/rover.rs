@@ -178,6 +178,8 @@ pub struct Rover {
     outlier_left_s: f64,
     outlier_pct: f64,
     prev_velocity_in_odom: Vector3<f64>,
+    /// Upper bound (m/s) on the commanded forward speed (a speed filter), if any.
+    speed_limit_mps: Option<f64>,
     state: RoverState,
 }
 
@@ -233,6 +235,7 @@ impl Rover {
             outlier_left_s: 0.0,
             outlier_pct: 0.0,
             prev_velocity_in_odom: Vector3::zeros(),
+            speed_limit_mps: None,
             state: RoverState {
                 stamp_ns: start_stamp_ns,
                 odom_from_base: Isometry3::identity(),
@@ -264,6 +267,30 @@ impl Rover {
     /// The current true state.
     pub fn state(&self) -> &RoverState {
         &self.state
+    }
+
+    /// Replaces the path by `points` (world frame, m; not looped), followed from its first
+    /// segment; sharp corners turn in place as the world's rover does. With fewer than two
+    /// points the rover stops.
+    pub fn set_path(&mut self, points: Vec<[f64; 2]>) {
+        self.turning_to = None;
+        self.follower = PathFollower {
+            points,
+            looped: false,
+            segment: 0,
+            sharp: Vec::new(),
+        };
+        if let Some(t) = self.cfg.turn_in_place_deg {
+            if self.follower.points.len() >= 2 {
+                self.follower.mark_sharp_corners(t);
+            }
+        }
+    }
+
+    /// Caps the commanded forward speed at `limit_mps` (None: the world's `speed_mps` only),
+    /// as Nav2's SpeedFilter does with a speed mask.
+    pub fn set_speed_limit_mps(&mut self, limit_mps: Option<f64>) {
+        self.speed_limit_mps = limit_mps.filter(|v| v.is_finite()).map(|v| v.max(0.0));
     }
 
     fn pose_at(&self, world: &World, x: f64, y: f64, yaw: f64) -> (Isometry3<f64>, f64, f64) {
@@ -316,6 +343,9 @@ impl Rover {
     }
 
     fn command(&mut self) -> Command {
+        if self.follower.points.len() < 2 {
+            return Command::default();
+        }
         let p = [self.x, self.y];
         let mut corner_dist = None;
         if self.cfg.turn_in_place_deg.is_some() {
@@ -334,7 +364,10 @@ impl Rover {
         let dy = target[1] - self.y;
         let dist = (dx * dx + dy * dy).sqrt().max(1e-6);
         let alpha = wrap_angle(dy.atan2(dx) - self.yaw);
-        let mut v = self.cfg.speed_mps;
+        let mut v = match self.speed_limit_mps {
+            Some(limit) => self.cfg.speed_mps.min(limit),
+            None => self.cfg.speed_mps,
+        };
         if alpha.abs() > 0.5 {
             v *= alpha.cos().max(0.3);
         }

@@ -346,6 +346,19 @@ impl Simulator {
         self.rover.state()
     }
 
+    /// Replaces the rover's path (world frame, m), e.g. by a planner's; takes effect from the
+    /// latest simulated tick (with the camera on, up to two stereo frames after the messages
+    /// returned so far: a control latency, deterministic for a seed).
+    pub fn set_path(&mut self, points: Vec<[f64; 2]>) {
+        self.rover.set_path(points);
+    }
+
+    /// Caps the rover's commanded forward speed (m/s; None: the world's speed), from the
+    /// latest simulated tick on.
+    pub fn set_speed_limit_mps(&mut self, limit_mps: Option<f64>) {
+        self.rover.set_speed_limit_mps(limit_mps);
+    }
+
     /// `odom_from_world`: where the world frame of the yaml (the rover's true poses, the
     /// rendering) lies in `odom` (identity unless the world sets `odom_frame`).
     pub fn odom_from_world(&self) -> Isometry3<f64> {

@@ -2,6 +2,7 @@
 
 pub mod bag;
 pub mod bench;
+pub mod drive;
 pub mod eval;
 pub mod features;
 pub mod node;

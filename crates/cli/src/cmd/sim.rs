@@ -96,6 +96,20 @@ fn world_yaml_path(out: &Path) -> PathBuf {
     }
 }
 
+/// The world of `--randomize N`, with the photos of `data_dir` (default: the shared data
+/// folder found by [`randomize::default_data_dir`]).
+pub fn draw_world(n: u64, data_dir: Option<&Path>) -> anyhow::Result<slipmap_sim::WorldConfig> {
+    let data_dir = match data_dir {
+        Some(d) => d.to_path_buf(),
+        None => randomize::default_data_dir().context(
+            "no shared data folder found for --randomize (set --data-dir or \
+             SLIPMAP_SHARED_DATA, or put the data in ../shared/data)",
+        )?,
+    };
+    randomize::randomize_world(n, &data_dir)
+        .with_context(|| format!("drawing randomized world {n}"))
+}
+
 /// Runs `slipmap sim`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let started = Instant::now();
@@ -103,15 +117,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         anyhow::bail!("--print-world and --data-dir go with --randomize N");
     }
     let (world, drawn_yaml, seed) = if let Some(n) = args.randomize {
-        let data_dir = match &args.data_dir {
-            Some(d) => d.clone(),
-            None => randomize::default_data_dir().context(
-                "no shared data folder found for --randomize (set --data-dir or \
-                 SLIPMAP_SHARED_DATA, or put the data in ../shared/data)",
-            )?,
-        };
-        let mut cfg = randomize::randomize_world(n, &data_dir)
-            .with_context(|| format!("drawing randomized world {n}"))?;
+        let mut cfg = draw_world(n, args.data_dir.as_deref())?;
         // The flags override the drawn camera, and the written yaml carries the override, so
         // `--world DIR/world.yaml --seed N` reproduces the bag.
         override_camera(&args, &mut cfg.sensors.camera);
