@@ -6,11 +6,13 @@
 //! class at the cell's longitudinal slope along the rover's current heading, clamped to the
 //! world's slip range and rounded to the costmap's whole percent.
 
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3};
 use slipmap_msgs::builtin_interfaces::Time;
-use slipmap_msgs::geometry_msgs::{Point, Pose};
+use slipmap_msgs::geometry_msgs::{Point, Pose, Quaternion};
 use slipmap_msgs::nav_msgs::{MapMetaData, OccupancyGrid};
-use slipmap_msgs::std_msgs::Header;
+use slipmap_pipeline::input::isometry;
+use slipmap_pipeline::output::header;
+use slipmap_pipeline::raster::slip_to_cost;
 use slipmap_sim::{World, CELL_M};
 
 use crate::error::{DriveError, Result};
@@ -26,7 +28,7 @@ pub fn true_slip_pct(world: &World, grid: &PlanGrid, index: usize, heading_rad: 
         .slip
         .slip_pct_at(grid.slope_along_deg(index, heading_rad))
         .clamp(noise.min_slip_pct, noise.max_slip_pct);
-    slip.round().clamp(0.0, 100.0)
+    f64::from(slip_to_cost(slip))
 }
 
 /// The true slip of every cell at `heading_rad` (the oracle's layer).
@@ -47,28 +49,22 @@ pub fn costmap_of(
     value: impl Fn(usize) -> Option<f64>,
 ) -> OccupancyGrid {
     let data = (0..grid.len())
-        .map(|k| match value(k) {
-            Some(v) if v.is_finite() => v.round().clamp(0.0, 100.0) as i8,
-            _ => -1,
-        })
+        .map(|k| value(k).map_or(-1, slip_to_cost))
         .collect();
     OccupancyGrid {
-        header: Header {
-            stamp: Time::from_nanos(stamp_ns),
-            frame_id: "world".to_string(),
-        },
+        header: header(stamp_ns, "world"),
         info: MapMetaData {
             map_load_time: Time::from_nanos(stamp_ns),
             resolution: CELL_M as f32,
-            width: grid.nx as u32,
-            height: grid.ny as u32,
+            width: grid.nx() as u32,
+            height: grid.ny() as u32,
             origin: Pose {
                 position: Point {
-                    x: f64::from(grid.ix0) * CELL_M,
-                    y: f64::from(grid.iy0) * CELL_M,
+                    x: f64::from(grid.ix0()) * CELL_M,
+                    y: f64::from(grid.iy0()) * CELL_M,
                     z: 0.0,
                 },
-                orientation: slipmap_msgs::geometry_msgs::Quaternion {
+                orientation: Quaternion {
                     x: 0.0,
                     y: 0.0,
                     z: 0.0,
@@ -78,25 +74,6 @@ pub fn costmap_of(
         },
         data,
     }
-}
-
-/// `frame_from_grid`: the pose of a costmap's cell (0, 0) corner in its frame.
-fn origin_of(info: &MapMetaData) -> Result<Isometry3<f64>> {
-    let p = &info.origin.position;
-    let q = &info.origin.orientation;
-    let finite = [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
-        .iter()
-        .all(|v| v.is_finite());
-    let norm = (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w).sqrt();
-    if !finite || norm < 1e-6 {
-        return Err(DriveError::BadCostmap {
-            reason: "origin pose is not finite or its quaternion is zero",
-        });
-    }
-    Ok(Isometry3::from_parts(
-        Translation3::new(p.x, p.y, p.z),
-        UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z)),
-    ))
 }
 
 /// Writes the known cells of `costmap` (whose frame lies at `world_from_frame`) into `layer`:
@@ -125,7 +102,10 @@ pub fn apply_costmap(
     if w == 0 || h == 0 {
         return Ok(0);
     }
-    let world_from_grid = world_from_frame * origin_of(info)?;
+    let frame_from_grid = isometry(&info.origin).ok_or(DriveError::BadCostmap {
+        reason: "origin pose is not finite or its quaternion is zero",
+    })?;
+    let world_from_grid = world_from_frame * frame_from_grid;
     let grid_from_world = world_from_grid.inverse();
     // The costmap's footprint in the world, as a box of map cells.
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
@@ -139,14 +119,14 @@ pub fn apply_costmap(
         lo = [lo[0].min(p.x), lo[1].min(p.y)];
         hi = [hi[0].max(p.x), hi[1].max(p.y)];
     }
-    let col0 = ((lo[0] / CELL_M).floor() as i64 - i64::from(grid.ix0)).max(0);
-    let row0 = ((lo[1] / CELL_M).floor() as i64 - i64::from(grid.iy0)).max(0);
-    let col1 = ((hi[0] / CELL_M).ceil() as i64 - i64::from(grid.ix0)).min(grid.nx as i64);
-    let row1 = ((hi[1] / CELL_M).ceil() as i64 - i64::from(grid.iy0)).min(grid.ny as i64);
+    let col0 = ((lo[0] / CELL_M).floor() as i64 - i64::from(grid.ix0())).max(0);
+    let row0 = ((lo[1] / CELL_M).floor() as i64 - i64::from(grid.iy0())).max(0);
+    let col1 = ((hi[0] / CELL_M).ceil() as i64 - i64::from(grid.ix0())).min(grid.nx() as i64);
+    let row1 = ((hi[1] / CELL_M).ceil() as i64 - i64::from(grid.iy0())).min(grid.ny() as i64);
     let mut written = 0;
     for row in row0..row1 {
         for col in col0..col1 {
-            let k = row as usize * grid.nx + col as usize;
+            let k = row as usize * grid.nx() + col as usize;
             let c = grid.centre_m(k);
             let q = grid_from_world * Point3::new(c[0], c[1], 0.0);
             let (i, j) = ((q.x / res).floor(), (q.y / res).floor());
@@ -186,6 +166,7 @@ pub fn take_costmap(
 mod tests {
     use super::*;
     use crate::grid::test_grid;
+    use nalgebra::{Translation3, UnitQuaternion};
 
     fn grid() -> PlanGrid {
         test_grid((-10, -5), (20, 10), |_, _| 0.0)

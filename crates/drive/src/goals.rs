@@ -6,7 +6,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{DriveError, Result};
-use crate::grid::{PlanGrid, SlipLayer};
+use crate::grid::{distance_m, PlanGrid, SlipLayer};
 use crate::planner::{plan, PlannerParams};
 
 /// Goals are at least this many cells (4 m) inside the map's edge.
@@ -40,8 +40,7 @@ pub fn draw_goals(
         for _ in 0..6 {
             for _ in 0..TRIES {
                 let g = grid.centre_m(candidates[rng.gen_range(0..candidates.len())]);
-                let d = ((g[0] - from[0]).powi(2) + (g[1] - from[1]).powi(2)).sqrt();
-                if d >= sep && plan(grid, &blind, params, from, g).is_ok() {
+                if distance_m(from, g) >= sep && plan(grid, &blind, params, from, g).is_ok() {
                     goals.push(g);
                     from = g;
                     continue 'goal;
@@ -84,7 +83,7 @@ mod tests {
         );
         let mut prev = [20.0, 20.0];
         for q in &a {
-            let d = ((q[0] - prev[0]).powi(2) + (q[1] - prev[1]).powi(2)).sqrt();
+            let d = distance_m(prev, *q);
             assert!(d >= 15.0, "{d}");
             assert!(
                 q[0] > 4.0 && q[0] < 36.0 && q[1] > 4.0 && q[1] < 36.0,

@@ -3,17 +3,10 @@
 
 use slipmap_sim::{TruthGrid, World, CELL_M};
 
-/// Cell geometry and terrain shape of the planner's map (world frame of the world yaml).
+/// Cell geometry and terrain shape of the planner's map (world frame of the world yaml): the
+/// simulator's truth grid, whose indexing the planner uses.
 #[derive(Debug, Clone)]
 pub struct PlanGrid {
-    /// Cell index x (floor(x / 0.4)) of column 0.
-    pub ix0: i32,
-    /// Cell index y of row 0.
-    pub iy0: i32,
-    /// Columns.
-    pub nx: usize,
-    /// Rows.
-    pub ny: usize,
     /// Simulator truth per cell (class, plane gradient, steepest slope in deg).
     pub truth: TruthGrid,
 }
@@ -21,19 +14,34 @@ pub struct PlanGrid {
 impl PlanGrid {
     /// The grid of a world (its truth grid, which covers the heightmap).
     pub fn of_world(world: &World) -> Self {
-        let truth = world.truth_grid();
         Self {
-            ix0: truth.ix0,
-            iy0: truth.iy0,
-            nx: truth.nx,
-            ny: truth.ny,
-            truth,
+            truth: world.truth_grid(),
         }
+    }
+
+    /// Cell index x (floor(x / 0.4)) of column 0.
+    pub fn ix0(&self) -> i32 {
+        self.truth.ix0
+    }
+
+    /// Cell index y of row 0.
+    pub fn iy0(&self) -> i32 {
+        self.truth.iy0
+    }
+
+    /// Columns.
+    pub fn nx(&self) -> usize {
+        self.truth.nx
+    }
+
+    /// Rows.
+    pub fn ny(&self) -> usize {
+        self.truth.ny
     }
 
     /// Number of cells.
     pub fn len(&self) -> usize {
-        self.nx * self.ny
+        self.nx() * self.ny()
     }
 
     /// True when the grid has no cell.
@@ -46,25 +54,25 @@ impl PlanGrid {
         if !(x_m.is_finite() && y_m.is_finite()) {
             return None;
         }
-        let col = (x_m / CELL_M).floor() as i64 - i64::from(self.ix0);
-        let row = (y_m / CELL_M).floor() as i64 - i64::from(self.iy0);
-        if col < 0 || row < 0 || col >= self.nx as i64 || row >= self.ny as i64 {
+        let col = (x_m / CELL_M).floor() as i64 - i64::from(self.ix0());
+        let row = (y_m / CELL_M).floor() as i64 - i64::from(self.iy0());
+        if col < 0 || row < 0 || col >= self.nx() as i64 || row >= self.ny() as i64 {
             return None;
         }
-        Some(row as usize * self.nx + col as usize)
+        Some(row as usize * self.nx() + col as usize)
     }
 
     /// (column, row) of a row-major index.
     pub fn col_row(&self, index: usize) -> (usize, usize) {
-        (index % self.nx, index / self.nx)
+        (index % self.nx(), index / self.nx())
     }
 
     /// World centre (m) of a cell by row-major index.
     pub fn centre_m(&self, index: usize) -> [f64; 2] {
         let (col, row) = self.col_row(index);
         [
-            (f64::from(self.ix0) + col as f64 + 0.5) * CELL_M,
-            (f64::from(self.iy0) + row as f64 + 0.5) * CELL_M,
+            (f64::from(self.ix0()) + col as f64 + 0.5) * CELL_M,
+            (f64::from(self.iy0()) + row as f64 + 0.5) * CELL_M,
         ]
     }
 
@@ -85,9 +93,14 @@ impl PlanGrid {
         let (col, row) = self.col_row(index);
         col < margin_cells
             || row < margin_cells
-            || col + margin_cells >= self.nx
-            || row + margin_cells >= self.ny
+            || col + margin_cells >= self.nx()
+            || row + margin_cells >= self.ny()
     }
+}
+
+/// Distance (m) between two points of the world's plane.
+pub fn distance_m(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (b[0] - a[0]).hypot(b[1] - a[1])
 }
 
 /// What the planner believes of each cell's slip (%): NaN where nothing is known (the planner
@@ -157,13 +170,7 @@ pub(crate) fn test_grid(
         dzdy: vec![0.0; n],
         slope_deg: (0..n).map(|k| slope_deg(k % nx, k / nx)).collect(),
     };
-    PlanGrid {
-        ix0,
-        iy0,
-        nx,
-        ny,
-        truth,
-    }
+    PlanGrid { truth }
 }
 
 #[cfg(test)]

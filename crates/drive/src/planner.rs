@@ -10,7 +10,7 @@ use std::collections::BinaryHeap;
 use slipmap_sim::CELL_M;
 
 use crate::error::{check, DriveError, Result};
-use crate::grid::{PlanGrid, SlipLayer};
+use crate::grid::{distance_m, PlanGrid, SlipLayer};
 
 /// Planner settings (checked by [`PlannerParams::check`]).
 #[derive(Debug, Clone, PartialEq)]
@@ -129,17 +129,14 @@ pub fn plan(
     let mut came = vec![usize::MAX; n];
     let mut closed = vec![false; n];
     let goal_c = grid.centre_m(goal);
-    let h = |i: usize| {
-        let c = grid.centre_m(i);
-        ((c[0] - goal_c[0]).powi(2) + (c[1] - goal_c[1]).powi(2)).sqrt()
-    };
+    let h = |i: usize| distance_m(grid.centre_m(i), goal_c);
     let mut open = BinaryHeap::new();
     g[start] = 0.0;
     open.push(Open {
         f: h(start),
         index: start,
     });
-    let (nx, ny) = (grid.nx as i64, grid.ny as i64);
+    let (nx, ny) = (grid.nx() as i64, grid.ny() as i64);
     while let Some(Open { index, .. }) = open.pop() {
         if closed[index] {
             continue;
@@ -207,11 +204,10 @@ pub fn plan(
         cells.push(came[last]);
     }
     cells.reverse();
-    let mut length_m = 0.0;
-    for w in cells.windows(2) {
-        let (a, b) = (grid.centre_m(w[0]), grid.centre_m(w[1]));
-        length_m += ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-    }
+    let length_m = cells
+        .windows(2)
+        .map(|w| distance_m(grid.centre_m(w[0]), grid.centre_m(w[1])))
+        .sum();
     Ok(Plan {
         points: simplify(grid, &cells, start_m, goal_m),
         cost: g[goal],

@@ -11,20 +11,19 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
 use slipmap_bag::BagWriter;
-use slipmap_msgs::geometry_msgs::Pose;
 use slipmap_msgs::nav_msgs::OccupancyGrid;
 use slipmap_msgs::std_msgs::Float32MultiArray;
+use slipmap_pipeline::input::isometry;
 use slipmap_pipeline::raster::slip_to_speed_pct;
 use slipmap_pipeline::{DropReason, Input, OutputMsg, Pipeline};
 use slipmap_sim::bag::qos_of;
-use slipmap_sim::sim::output_error;
 use slipmap_sim::{topics, Payload, SimMessage, SimParams, Simulator, World};
 
 use crate::costs::{apply_costmap, take_costmap, truth_layer};
 use crate::error::{check, DriveError, Result};
-use crate::grid::{PlanGrid, SlipLayer};
+use crate::grid::{distance_m, PlanGrid, SlipLayer};
 use crate::metrics::{DriveMetrics, MetricsTracker, TruthTick};
 use crate::planner::{plan, PlannerParams};
 
@@ -117,7 +116,7 @@ impl DriveParams {
 }
 
 /// What one drive did.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct DriveRun {
     /// The figures.
     pub metrics: DriveMetrics,
@@ -161,18 +160,6 @@ impl PoseTrail {
     }
 }
 
-fn iso_of(p: &Pose) -> Option<Isometry3<f64>> {
-    let (t, q) = (&p.position, &p.orientation);
-    let v = [t.x, t.y, t.z, q.x, q.y, q.z, q.w];
-    if v.iter().any(|x| !x.is_finite()) || v[3..].iter().map(|x| x * x).sum::<f64>() < 1e-12 {
-        return None;
-    }
-    Some(Isometry3::from_parts(
-        Translation3::new(t.x, t.y, t.z),
-        UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z)),
-    ))
-}
-
 /// Drives the rover of `world` to `goals` (world frame, m) in turn, for at most
 /// `sim_params.duration_s`, planning with the slip layer of `source`; writes the simulator's
 /// messages to `bag` when given (a bag `slipmap replay` reads like any other). Without the
@@ -197,43 +184,37 @@ pub fn drive(
             w.add_topic_raw(c.topic, c.type_name, c.schema_text, qos_of(&c))?;
         }
     }
-    let world_from_odom = sim.odom_from_world().inverse();
     let speed_mps = world.config.rover.speed_mps;
     let period_ns = (1e9 / params.replan_hz).round() as u64;
     let start_ns = sim.rover_state().stamp_ns;
     let mut layer = SlipLayer::unknown(&grid);
-    let mut tracker = MetricsTracker::new(goals.len(), params.stop_slip_pct);
-    let mut run = DriveRun {
-        metrics: DriveMetrics::default(),
+    let mut run = DriveRun::default();
+    let mut trace = Trace {
+        world_from_odom: sim.odom_from_world().inverse(),
+        truth: PoseTrail::default(),
+        vo: PoseTrail::default(),
+        rover_cell: None,
+        tracker: MetricsTracker::new(goals.len(), params.stop_slip_pct),
         path_m: Vec::new(),
-        costmaps: 0,
-        costmaps_skipped: 0,
-        samples: 0,
-        models: 0,
-        plan_failures: 0,
-        known_cells: 0,
     };
-    let mut truth_trail = PoseTrail::default();
-    let mut vo_trail = PoseTrail::default();
-    let mut rover_cell: Option<usize> = None;
     let mut goal_k = 0usize;
     let mut next_replan_ns = start_ns;
-    let mut end_ns: Option<u64> = None;
-    let mut speed_pct: Option<i8> = None;
+    let mut end_ns = goals.is_empty().then_some(start_ns);
     tracing::info!(
         "drive: {} goals, slip source {}, up to {:.0} s",
         goals.len(),
         source.name(),
         sim.params().duration_s
     );
-    if goals.is_empty() {
-        end_ns = Some(start_ns);
-    }
     while end_ns.is_none() {
         let Some(msg) = sim.next_message() else {
             break;
         };
-        if let Some(w) = bag.as_deref_mut() {
+        trace.observe(&msg, &grid);
+        // One encoding serves the bag and the pipeline (which reads what the node would).
+        let to_pipeline =
+            matches!(source, SlipSource::Pipeline(_)) && !msg.topic.starts_with("/sim/");
+        if bag.is_some() || to_pipeline {
             let bytes = msg
                 .payload
                 .encode_cdr()
@@ -241,39 +222,30 @@ pub fn drive(
                     topic: msg.topic.to_string(),
                     source,
                 })?;
-            w.write_raw(msg.topic, msg.stamp_ns, &bytes)?;
-        }
-        observe(
-            &msg,
-            &grid,
-            &world_from_odom,
-            &mut truth_trail,
-            &mut vo_trail,
-            &mut rover_cell,
-            &mut tracker,
-            &mut run.path_m,
-        );
-        if let SlipSource::Pipeline(pipeline) = &mut source {
-            feed_pipeline(
-                pipeline,
-                &msg,
-                &grid,
-                (&truth_trail, &vo_trail),
-                params.remember_cells,
-                &mut layer,
-                &mut run,
-            )?;
+            if let Some(w) = bag.as_deref_mut() {
+                w.write_raw(msg.topic, msg.stamp_ns, &bytes)?;
+            }
+            if let (true, SlipSource::Pipeline(pipeline)) = (to_pipeline, &mut source) {
+                let remember = params.remember_cells;
+                feed_pipeline(
+                    pipeline,
+                    (&msg, &bytes),
+                    &grid,
+                    &trace,
+                    remember,
+                    &mut layer,
+                    &mut run,
+                );
+            }
         }
         let st = sim.rover_state();
-        let (x, y, yaw, now_ns) = (
+        let here = [
             st.odom_from_base.translation.vector.x,
             st.odom_from_base.translation.vector.y,
-            st.yaw_rad,
-            st.stamp_ns,
-        );
-        let goal = goals[goal_k];
-        if ((goal[0] - x).powi(2) + (goal[1] - y).powi(2)).sqrt() <= params.goal_tolerance_m {
-            tracker.goal_reached();
+        ];
+        let (yaw, now_ns) = (st.yaw_rad, st.stamp_ns);
+        if distance_m(here, goals[goal_k]) <= params.goal_tolerance_m {
+            trace.tracker.goal_reached();
             goal_k += 1;
             if goal_k == goals.len() {
                 end_ns = Some(now_ns);
@@ -296,10 +268,10 @@ pub fn drive(
                 }
                 SlipSource::None | SlipSource::Pipeline(_) => {}
             }
-            match plan(&grid, &layer, &params.planner, [x, y], goals[goal_k]) {
+            match plan(&grid, &layer, &params.planner, here, goals[goal_k]) {
                 Ok(p) => {
                     sim.set_path(p.points);
-                    tracker.replanned();
+                    trace.tracker.replanned();
                 }
                 Err(e) => {
                     run.plan_failures += 1;
@@ -309,88 +281,91 @@ pub fn drive(
         }
         // Speed filter: the layer's slip at the rover's cell, as slipmap's speed mask.
         let pct = grid
-            .index_of(x, y)
+            .index_of(here[0], here[1])
             .and_then(|k| layer.get(k))
             .map_or(100, |s| {
                 slip_to_speed_pct(s, params.stop_slip_pct, params.min_speed_pct)
             });
-        if speed_pct != Some(pct) {
-            speed_pct = Some(pct);
-            sim.set_speed_limit_mps(Some(speed_mps * f64::from(pct) / 100.0));
-        }
+        sim.set_speed_limit_mps(Some(speed_mps * f64::from(pct) / 100.0));
     }
     let end_ns = end_ns.unwrap_or(sim.rover_state().stamp_ns);
-    run.metrics = tracker.finish(end_ns.saturating_sub(start_ns) as f64 * 1e-9);
+    run.metrics = trace
+        .tracker
+        .finish(end_ns.saturating_sub(start_ns) as f64 * 1e-9);
+    run.path_m = trace.path_m;
     run.known_cells = layer.known();
     Ok(run)
 }
 
-/// Ground truth and odometry the loop keeps: true and VO poses for registration, the true
-/// path, the metrics' ticks.
-#[allow(clippy::too_many_arguments)]
-fn observe(
-    msg: &SimMessage,
-    grid: &PlanGrid,
-    world_from_odom: &Isometry3<f64>,
-    truth_trail: &mut PoseTrail,
-    vo_trail: &mut PoseTrail,
-    rover_cell: &mut Option<usize>,
-    tracker: &mut MetricsTracker,
-    path_m: &mut Vec<[f64; 2]>,
-) {
-    match (&msg.payload, msg.topic) {
-        (Payload::Odometry(o), topics::TRUTH_POSE) => {
-            let Some(odom_from_base) = iso_of(&o.pose.pose) else {
-                return;
-            };
-            let world_from_base = world_from_odom * odom_from_base;
-            truth_trail.push(msg.stamp_ns, world_from_base);
-            let p = world_from_base.translation.vector;
-            *rover_cell = grid.index_of(p.x, p.y);
-            let moved = path_m
-                .last()
-                .is_none_or(|q| ((q[0] - p.x).powi(2) + (q[1] - p.y).powi(2)).sqrt() >= 0.2);
-            if moved {
-                path_m.push([p.x, p.y]);
+/// What the loop keeps from the simulator's messages: true and VO poses for registering
+/// costmaps, the rover's true cell and path, the metrics.
+struct Trace {
+    /// `world_from_odom` of the simulator's truth poses.
+    world_from_odom: Isometry3<f64>,
+    truth: PoseTrail,
+    vo: PoseTrail,
+    rover_cell: Option<usize>,
+    tracker: MetricsTracker,
+    path_m: Vec<[f64; 2]>,
+}
+
+impl Trace {
+    fn observe(&mut self, msg: &SimMessage, grid: &PlanGrid) {
+        match (&msg.payload, msg.topic) {
+            (Payload::Odometry(o), topics::TRUTH_POSE) => {
+                let Some(odom_from_base) = isometry(&o.pose.pose) else {
+                    return;
+                };
+                let world_from_base = self.world_from_odom * odom_from_base;
+                self.truth.push(msg.stamp_ns, world_from_base);
+                let p = world_from_base.translation.vector;
+                self.rover_cell = grid.index_of(p.x, p.y);
+                if self
+                    .path_m
+                    .last()
+                    .is_none_or(|q| distance_m(*q, [p.x, p.y]) >= 0.2)
+                {
+                    self.path_m.push([p.x, p.y]);
+                }
             }
-        }
-        (Payload::Odometry(o), topics::VO_ODOM) => {
-            if let Some(p) = iso_of(&o.pose.pose) {
-                vo_trail.push(msg.stamp_ns, p);
+            (Payload::Odometry(o), topics::VO_ODOM) => {
+                if let Some(p) = isometry(&o.pose.pose) {
+                    self.vo.push(msg.stamp_ns, p);
+                }
             }
-        }
-        (Payload::Float32MultiArray(Float32MultiArray { data, .. }), topics::TRUTH_SLIP) => {
-            if let Some(t) = TruthTick::from_values(msg.stamp_ns, data) {
-                tracker.on_tick(&t, *rover_cell);
+            (Payload::Float32MultiArray(Float32MultiArray { data, .. }), topics::TRUTH_SLIP) => {
+                if let Some(t) = TruthTick::from_values(msg.stamp_ns, data) {
+                    self.tracker.on_tick(&t, self.rover_cell);
+                }
             }
+            _ => {}
         }
-        _ => {}
+    }
+
+    /// `world_from_odom` of slipmap's (VO) odom at `stamp_ns`: the true pose times the inverse
+    /// of the VO pose, both the newest at or before the stamp.
+    fn world_from_vo_odom(&self, stamp_ns: u64) -> Option<Isometry3<f64>> {
+        Some(self.truth.at(stamp_ns)? * self.vo.at(stamp_ns)?.inverse())
     }
 }
 
-/// Hands a sensor message to the pipeline (as a replay does) and registers its costmaps.
+/// Hands a sensor message (its CDR bytes) to the pipeline, as a replay does, and registers
+/// its costmaps.
 fn feed_pipeline(
     pipeline: &mut Pipeline,
-    msg: &SimMessage,
+    (msg, bytes): (&SimMessage, &[u8]),
     grid: &PlanGrid,
-    (truth_trail, vo_trail): (&PoseTrail, &PoseTrail),
+    trace: &Trace,
     remember_cells: bool,
     layer: &mut SlipLayer,
     run: &mut DriveRun,
-) -> Result<()> {
-    if msg.topic.starts_with("/sim/") {
-        return Ok(());
-    }
-    let bytes = msg
-        .payload
-        .encode_cdr()
-        .map_err(|e| output_error(msg.topic, e))?;
-    let input = match Input::decode(pipeline.params(), msg.topic, &bytes) {
+) {
+    let input = match Input::decode(pipeline.params(), msg.topic, bytes) {
         Ok(i) => i,
-        Err(DropReason::UnknownTopic) => return Ok(()),
+        Err(DropReason::UnknownTopic) => return,
         Err(r) => {
             pipeline.count_drop(r);
-            return Ok(());
+            return;
         }
     };
     for out in pipeline.handle(input, msg.stamp_ns as i64) {
@@ -398,14 +373,9 @@ fn feed_pipeline(
             OutputMsg::Costmap(c) => {
                 run.costmaps += 1;
                 let t = c.header.stamp.to_nanos().max(0) as u64;
-                let registered = match (truth_trail.at(t), vo_trail.at(t)) {
-                    (Some(truth), Some(vo)) => {
-                        // truth is world_from_base; the VO pose is odom(VO)_from_base.
-                        let world_from_vo_odom = truth * vo.inverse();
-                        take_costmap(layer, grid, c, &world_from_vo_odom, remember_cells).is_ok()
-                    }
-                    _ => false,
-                };
+                let registered = trace.world_from_vo_odom(t).is_some_and(|world_from_odom| {
+                    take_costmap(layer, grid, c, &world_from_odom, remember_cells).is_ok()
+                });
                 if !registered {
                     run.costmaps_skipped += 1;
                 }
@@ -415,5 +385,4 @@ fn feed_pipeline(
             _ => {}
         }
     }
-    Ok(())
 }

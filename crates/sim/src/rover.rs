@@ -79,6 +79,21 @@ struct PathFollower {
 }
 
 impl PathFollower {
+    /// A follower from the first segment of `points`, with the corners sharper than
+    /// `turn_in_place_deg` (if set) marked for turning on the spot.
+    fn new(points: Vec<[f64; 2]>, looped: bool, turn_in_place_deg: Option<f64>) -> Self {
+        let mut follower = Self {
+            points,
+            looped,
+            segment: 0,
+            sharp: Vec::new(),
+        };
+        if let Some(t) = turn_in_place_deg {
+            follower.mark_sharp_corners(t);
+        }
+        follower
+    }
+
     fn n_segments(&self) -> usize {
         if self.looped {
             self.points.len()
@@ -215,15 +230,11 @@ impl Rover {
         let p0 = cfg.waypoints_m[0];
         let p1 = cfg.waypoints_m[1];
         let yaw = (p1[1] - p0[1]).atan2(p1[0] - p0[0]);
-        let mut follower = PathFollower {
-            points: cfg.waypoints_m.clone(),
-            looped: cfg.loop_path,
-            segment: 0,
-            sharp: Vec::new(),
-        };
-        if let Some(t) = cfg.turn_in_place_deg {
-            follower.mark_sharp_corners(t);
-        }
+        let follower = PathFollower::new(
+            cfg.waypoints_m.clone(),
+            cfg.loop_path,
+            cfg.turn_in_place_deg,
+        );
         let mut rover = Self {
             noise: world.config.slip_noise.clone(),
             follower,
@@ -274,17 +285,7 @@ impl Rover {
     /// points the rover stops.
     pub fn set_path(&mut self, points: Vec<[f64; 2]>) {
         self.turning_to = None;
-        self.follower = PathFollower {
-            points,
-            looped: false,
-            segment: 0,
-            sharp: Vec::new(),
-        };
-        if let Some(t) = self.cfg.turn_in_place_deg {
-            if self.follower.points.len() >= 2 {
-                self.follower.mark_sharp_corners(t);
-            }
-        }
+        self.follower = PathFollower::new(points, false, self.cfg.turn_in_place_deg);
     }
 
     /// Caps the commanded forward speed at `limit_mps` (None: the world's `speed_mps` only),
@@ -364,10 +365,9 @@ impl Rover {
         let dy = target[1] - self.y;
         let dist = (dx * dx + dy * dy).sqrt().max(1e-6);
         let alpha = wrap_angle(dy.atan2(dx) - self.yaw);
-        let mut v = match self.speed_limit_mps {
-            Some(limit) => self.cfg.speed_mps.min(limit),
-            None => self.cfg.speed_mps,
-        };
+        let mut v = self
+            .speed_limit_mps
+            .map_or(self.cfg.speed_mps, |limit| self.cfg.speed_mps.min(limit));
         if alpha.abs() > 0.5 {
             v *= alpha.cos().max(0.3);
         }

@@ -116,6 +116,60 @@ fn planner_json(run: &DriveRun, wall_s: f64) -> serde_json::Value {
     v
 }
 
+/// What the three drives share.
+struct Setup<'a> {
+    world: &'a Arc<World>,
+    sim: &'a SimParams,
+    seed: u64,
+    goals: &'a [[f64; 2]],
+    params: &'a DriveParams,
+}
+
+impl Setup<'_> {
+    /// One drive with `source`, its summary line printed; the run and its wall time (s).
+    fn run(
+        &self,
+        name: &str,
+        source: SlipSource,
+        bag: Option<&mut BagWriter>,
+    ) -> anyhow::Result<(DriveRun, f64)> {
+        let t0 = Instant::now();
+        let r = drive(
+            self.world.clone(),
+            self.sim.clone(),
+            self.seed,
+            self.goals,
+            source,
+            self.params,
+            bag,
+        )
+        .with_context(|| format!("the {name} drive"))?;
+        let wall_s = t0.elapsed().as_secs_f64();
+        let m = &r.metrics;
+        println!(
+            "{name:>13}: slip integral {:8.1} %m, time {:6.1} s, distance {:6.1} m, goals {}/{}, \
+             stuck {}, cells over stop slip {}, mean slip {:.1} % ({wall_s:.0} s wall)",
+            m.slip_integral_pct_m,
+            m.time_s,
+            m.distance_m,
+            m.goals_reached,
+            m.goals,
+            m.stuck_events,
+            m.cells_over_stop_slip,
+            m.mean_slip_pct,
+        );
+        Ok((r, wall_s))
+    }
+}
+
+/// `path` with whatever an earlier run left there removed.
+fn clear(path: PathBuf) -> anyhow::Result<PathBuf> {
+    if path.exists() {
+        std::fs::remove_dir_all(&path).with_context(|| format!("clearing {}", path.display()))?;
+    }
+    Ok(path)
+}
+
 /// Runs `slipmap drive`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (world, seed) = load_world(&args)?;
@@ -148,73 +202,41 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sim_params = SimParams::from_world(&world, args.seconds);
     sim_params.check().context("--seconds")?;
 
-    let mut runs = Vec::new();
-    for name in ["terrain_blind", "oracle", "slipmap"] {
-        let t0 = Instant::now();
-        let mut bag = None;
-        let source = match name {
-            "terrain_blind" => SlipSource::None,
-            "oracle" => SlipSource::Truth,
-            _ => {
-                // A fresh data folder: slipmap learns from scratch on this drive.
-                let data = args.out.join("data");
-                if data.exists() {
-                    std::fs::remove_dir_all(&data)
-                        .with_context(|| format!("clearing {}", data.display()))?;
-                }
-                if args.bag {
-                    let path = args.out.join("bag");
-                    if path.exists() {
-                        std::fs::remove_dir_all(&path)
-                            .with_context(|| format!("clearing {}", path.display()))?;
-                    }
-                    bag = Some(
-                        BagWriter::create(&path, WriterOptions::default())
-                            .with_context(|| format!("creating the bag {}", path.display()))?,
-                    );
-                }
-                SlipSource::Pipeline(Box::new(
-                    Pipeline::new(slipmap_params.clone(), &data)
-                        .context("starting the slipmap pipeline")?,
-                ))
-            }
-        };
-        let r = drive(
-            world.clone(),
-            sim_params.clone(),
-            seed,
-            &goals,
-            source,
-            &params,
-            bag.as_mut(),
-        )
-        .with_context(|| format!("the {name} drive"))?;
-        if let Some(b) = bag {
-            b.finish().context("closing the drive bag")?;
-        }
-        let wall_s = t0.elapsed().as_secs_f64();
-        let m = &r.metrics;
-        println!(
-            "{name:>13}: slip integral {:8.1} %m, time {:6.1} s, distance {:6.1} m, goals {}/{}, \
-             stuck {}, cells over stop slip {}, mean slip {:.1} % ({wall_s:.0} s wall)",
-            m.slip_integral_pct_m,
-            m.time_s,
-            m.distance_m,
-            m.goals_reached,
-            m.goals,
-            m.stuck_events,
-            m.cells_over_stop_slip,
-            m.mean_slip_pct,
-        );
-        runs.push((name, r, wall_s));
-    }
-    let get = |n: &str| {
-        runs.iter()
-            .find(|(name, _, _)| *name == n)
-            .map(|(_, r, _)| r)
-            .context("missing drive")
+    let setup = Setup {
+        world: &world,
+        sim: &sim_params,
+        seed,
+        goals: &goals,
+        params: &params,
     };
-    let (blind, slip, oracle) = (get("terrain_blind")?, get("slipmap")?, get("oracle")?);
+    let blind = setup.run("terrain_blind", SlipSource::None, None)?;
+    let oracle = setup.run("oracle", SlipSource::Truth, None)?;
+    // A fresh data folder: slipmap learns from scratch on this drive.
+    let data = clear(args.out.join("data"))?;
+    let mut bag = if args.bag {
+        let path = clear(args.out.join("bag"))?;
+        Some(
+            BagWriter::create(&path, WriterOptions::default())
+                .with_context(|| format!("creating the bag {}", path.display()))?,
+        )
+    } else {
+        None
+    };
+    let pipeline = Pipeline::new(slipmap_params, &data).context("starting the slipmap pipeline")?;
+    let slip = setup.run(
+        "slipmap",
+        SlipSource::Pipeline(Box::new(pipeline)),
+        bag.as_mut(),
+    )?;
+    if let Some(b) = bag {
+        b.finish().context("closing the drive bag")?;
+    }
+    let runs = [
+        ("terrain_blind", &blind),
+        ("oracle", &oracle),
+        ("slipmap", &slip),
+    ];
+    let (blind, slip, oracle) = (&blind.0, &slip.0, &oracle.0);
     let gap = gap_closed_pct(
         blind.metrics.slip_integral_pct_m,
         slip.metrics.slip_integral_pct_m,
@@ -228,8 +250,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ),
     }
     let mut planners = serde_json::Map::new();
-    for (name, r, wall_s) in &runs {
-        planners.insert((*name).to_string(), planner_json(r, *wall_s));
+    for (name, (r, wall_s)) in runs {
+        planners.insert(name.to_string(), planner_json(r, *wall_s));
     }
     let doc = json!({
         "world": world.config.name,

@@ -72,13 +72,16 @@ pub fn draw(
     paths: [&Vec<[f64; 2]>; 3],
 ) -> anyhow::Result<()> {
     let text = font_available();
-    let x0 = f64::from(grid.ix0) * CELL_M;
-    let y0 = f64::from(grid.iy0) * CELL_M;
-    let (x1, y1) = (x0 + grid.nx as f64 * CELL_M, y0 + grid.ny as f64 * CELL_M);
-    let px_per_cell = (800 / grid.nx.max(1)).clamp(2, 12) as u32;
+    let x0 = f64::from(grid.ix0()) * CELL_M;
+    let y0 = f64::from(grid.iy0()) * CELL_M;
+    let (x1, y1) = (
+        x0 + grid.nx() as f64 * CELL_M,
+        y0 + grid.ny() as f64 * CELL_M,
+    );
+    let px_per_cell = (800 / grid.nx().max(1)).clamp(2, 12) as u32;
     let side = (
-        px_per_cell * grid.nx as u32 + 120,
-        px_per_cell * grid.ny as u32 + 80,
+        px_per_cell * grid.nx() as u32 + 120,
+        px_per_cell * grid.ny() as u32 + 80,
     );
     let root = BitMapBackend::new(path, side).into_drawing_area();
     root.fill(&WHITE)?;
